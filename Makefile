@@ -1,0 +1,49 @@
+# radet developer commands. Every target installs what it needs on first use into .venv.
+# On the CPU-only build machines torch is pinned to the CPU wheel that lies on disk
+# (a plain `torch` would pull a multi-GB CUDA build); pyproject.toml keeps a range.
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+TORCH_PIN ?= torch==2.13.0
+STAMP  := $(VENV)/.radet-installed
+
+.PHONY: install test test-all train lint format data bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet "$(TORCH_PIN)"
+	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# The README's test command: the fast suite (slow tests excluded), < 10 min on 2 cores.
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+# Everything, including tests marked `slow`.
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q -m "slow or not slow"
+
+train: $(STAMP)
+	$(BIN)/python -m radet.train model=skpp_dpvcn $(ARGS)
+
+# Write the embedded synthetic nuScenes-format dataset (the default `data=` choice).
+data: $(STAMP)
+	$(BIN)/python -m radet.data.synthetic --out data/synthetic $(ARGS)
+
+bench: $(STAMP)
+	$(BIN)/python -m radet.bench $(ARGS)
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests
+	$(BIN)/ruff format --check src tests
+
+format: $(STAMP)
+	$(BIN)/ruff format src tests
+	$(BIN)/ruff check --fix src tests
+
+clean:
+	rm -rf $(VENV) build dist src/*.egg-info .pytest_cache .ruff_cache logs outputs multirun
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

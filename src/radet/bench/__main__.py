@@ -1,0 +1,31 @@
+"""Dispatch ``python -m radet.bench <name> [args]`` to ``radet.bench.<name>.main(args)``."""
+
+from __future__ import annotations
+
+import importlib
+import pkgutil
+import sys
+
+import radet.bench
+
+
+def available() -> list[str]:
+    """Names of the benchmarks in this package."""
+    return sorted(m.name for m in pkgutil.iter_modules(radet.bench.__path__) if not m.name.startswith("_"))
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    names = available()
+    if not argv or argv[0] in ("-h", "--help"):
+        print(f"usage: python -m radet.bench {{{','.join(names)}}} [args]")
+        return 0 if argv else 2
+    if argv[0] not in names:
+        print(f"error: unknown benchmark '{argv[0]}'; choose one of: {', '.join(names)}", file=sys.stderr)
+        return 2
+    importlib.import_module(f"radet.bench.{argv[0]}").main(argv[1:])
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

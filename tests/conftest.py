@@ -1,0 +1,29 @@
+"""Shared fixtures: one small synthetic nuScenes-format dataset per test session."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from radet.data.synthetic import generate
+
+#: Size of the shared test dataset: 2 scenes (one mini_train, one mini_val) of 4 s.
+TEST_SCENES = 2
+TEST_DURATION = 4.0
+
+
+@pytest.fixture(scope="session")
+def synthetic_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Root folder of a generated dataset (seed 0); treat it as read-only."""
+    return generate(
+        tmp_path_factory.mktemp("synthetic") / "nuscenes", seed=0, scenes=TEST_SCENES, duration=TEST_DURATION
+    )
+
+
+@pytest.fixture(scope="session")
+def nusc(synthetic_root: Path):
+    """The devkit's view of :func:`synthetic_root`."""
+    from nuscenes import NuScenes
+
+    return NuScenes("v1.0-mini", str(synthetic_root), verbose=False)

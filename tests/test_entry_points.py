@@ -1,0 +1,47 @@
+"""Entry points and config composition (Hydra compose, as lightning-hydra-template's tests do)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+from hydra import compose, initialize_config_dir
+
+from radet.bench.__main__ import available
+from radet.paths import config_dir
+
+VARIANTS = ("spp_sscn", "skpbev_sscn", "skpp_sscn", "spp_dpvcn", "skpbev_dpvcn", "skpp_dpvcn")
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_every_variant_composes(variant: str) -> None:
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=[f"model={variant}"])
+    assert cfg.model.name == variant
+    renderer, backbone = variant.split("_")
+    assert (cfg.model.renderer_name, cfg.model.backbone_name) == (renderer, backbone)
+    assert cfg.data.name == "synthetic" and cfg.data.version == "v1.0-mini"
+
+
+def _run_module(*args: str, cwd) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd, timeout=120)
+
+
+def test_train_entry_point_fails_with_one_clear_line(tmp_path) -> None:
+    result = _run_module("radet.train", "model=skpp_dpvcn", cwd=tmp_path)
+    assert result.returncode != 0
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "skpp_dpvcn" in lines[0] and "Traceback" not in result.stderr
+
+
+def test_unknown_model_names_the_choices(tmp_path) -> None:
+    result = _run_module("radet.train", "model=nope", cwd=tmp_path)
+    assert result.returncode != 0
+    assert "model/nope" in result.stderr and "skpp_dpvcn" in result.stderr
+
+
+def test_bench_dispatcher_rejects_unknown_names(tmp_path) -> None:
+    result = _run_module("radet.bench", "nope", cwd=tmp_path)
+    assert result.returncode == 2 and "nope" in result.stderr
+    assert "nope" not in available()
