@@ -21,7 +21,21 @@ def test_every_variant_composes(variant: str) -> None:
     assert cfg.model.name == variant
     renderer, backbone = variant.split("_")
     assert (cfg.model.renderer_name, cfg.model.backbone_name) == (renderer, backbone)
-    assert cfg.data.name == "synthetic" and cfg.data.version == "v1.0-mini"
+    assert cfg.data._target_ == "radet.data.datamodule.RadarDataModule" and cfg.data.version == "v1.0-mini"
+
+
+def test_data_configs_instantiate(tmp_path) -> None:
+    from hydra.utils import instantiate
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        synthetic = compose(
+            config_name="train", overrides=[f"paths.data_dir={tmp_path}"], return_hydra_config=True
+        )
+        real = compose(config_name="train", overrides=["data=nuscenes", "data.root=/data/sets/nuscenes"])
+    datamodule = instantiate({k: v for k, v in synthetic.data.items()}, _convert_="all")
+    assert str(datamodule.root) == f"{tmp_path}/synthetic" and datamodule.generate["scenes"] == 10
+    assert real.data.version == "v1.0-trainval" and real.data.generate is None
+    assert (real.data.train_split, real.data.val_split) == ("train", "val")
 
 
 def _run_module(*args: str, cwd) -> subprocess.CompletedProcess:

@@ -1,10 +1,25 @@
 # The embedded synthetic dataset in the nuScenes v1.0-mini format (the default: no download needed).
-# It is generated under ${paths.data_dir}/synthetic on first use (see radet.data.synthetic).
-name: synthetic
+# Written under ${paths.data_dir}/synthetic on first use (prepare_data, locked against parallel jobs).
+_target_: radet.data.datamodule.RadarDataModule
 root: ${paths.data_dir}/synthetic
 version: v1.0-mini
 train_split: mini_train
 val_split: mini_val
+test_split: null
+nsweeps: 7
+point_features: [x, y, v_r, rcs, dt]
+point_range: [-60.0, -60.0, 60.0, 60.0]
+state_filter: null  # the devkit's defaults; {disabled: true} keeps every return
+rcs_noise_std: 0.7
+augment: null  # e.g. {flip_probability: 0.5, max_rotation: 0.785, scale_range: [0.95, 1.05]}
+batch_size: 32
+num_workers: 2
+pin_memory: false
+persistent_workers: true
+seed: ${seed}
+cache_dir: null
+on_bad_file: error
+on_empty: keep
 generate:
   seed: 0
   scenes: 10

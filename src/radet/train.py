@@ -21,7 +21,7 @@ class NotYetAvailable(RuntimeError):
 def train(cfg: DictConfig) -> float | None:
     """Train, validate and test one model described by ``cfg``; returns the optimised metric."""
     raise NotYetAvailable(
-        f"radet.train: model '{cfg.model.name}' on data '{cfg.data.name}' composed fine, but the training "
+        f"radet.train: model '{cfg.model.name}' on {cfg.data.version} composed fine, but the training "
         "loop is not implemented yet (LightningModule and metrics are the next milestones)"
     )
 

@@ -1,0 +1,196 @@
+"""``RadarDataModule``: the LightningDataModule of radet (train / val / test loaders).
+
+``prepare_data`` runs once per node: it writes the synthetic dataset when the config asks for
+it and it is absent (``generate=...``), and builds the sample-index caches, under a file lock so
+that parallel jobs (a multirun, DDP ranks) do not race. ``setup`` opens the datasets from the
+caches. RCS noise is applied to the train split only; global augmentations are off unless
+``augment`` is given. The transforms' randomness is keyed by (seed, epoch, sample index): call
+``set_epoch`` at the start of each training epoch (the LightningModule does) for new noise
+per epoch, reproducible for a seed.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import logging
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+from torch.utils.data import DataLoader
+
+from radet.data.collate import collate_samples
+from radet.data.dataset import NuScenesRadarDataset
+from radet.data.index import load_or_build_index
+from radet.data.radar import StateFilter
+from radet.data.transforms import GlobalAugment, RCSNoise
+
+log = logging.getLogger(__name__)
+
+
+@contextmanager
+def file_lock(path: Path) -> Iterator[None]:
+    """Exclusive advisory lock on ``path`` (created if needed) for the duration of the block."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+class RadarDataModule(L.LightningDataModule):
+    """Radar samples of a nuScenes-format dataset (real or synthetic) for training and evaluation.
+
+    Args:
+        root: dataset root. version: table folder name.
+        train_split / val_split / test_split: official split names (test defaults to val).
+        nsweeps, point_features, point_range: see :class:`NuScenesRadarDataset`.
+        state_filter: dict of the devkit's filter sets (``invalid_states``, ``dynprop_states``,
+            ``ambig_states``) or None for the devkit's defaults; ``{"disabled": true}`` keeps all.
+        rcs_noise_std: std (dBsm) of the training RCS noise (the paper: 0.7; 0 disables it).
+        augment: kwargs of :class:`GlobalAugment` for training, or None (off, the default).
+        batch_size, num_workers, pin_memory, persistent_workers: DataLoader settings
+            (``batch_size`` per device; the paper's 32 is the total over devices).
+        generate: kwargs of :func:`radet.data.synthetic.generate` (seed, scenes, duration) to
+            write the synthetic set into ``root`` when it is absent; None for real data.
+        seed: seed of the training transforms. cache_dir: index cache folder.
+        on_bad_file / on_empty: see :class:`NuScenesRadarDataset`.
+    """
+
+    def __init__(
+        self,
+        root: str,
+        version: str,
+        train_split: str,
+        val_split: str,
+        test_split: str | None = None,
+        nsweeps: int = 7,
+        point_features: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
+        point_range: Sequence[float] = (-60.0, -60.0, 60.0, 60.0),
+        state_filter: dict[str, Any] | None = None,
+        rcs_noise_std: float = 0.7,
+        augment: dict[str, Any] | None = None,
+        batch_size: int = 32,
+        num_workers: int = 0,
+        pin_memory: bool = False,
+        persistent_workers: bool = False,
+        generate: dict[str, Any] | None = None,
+        seed: int = 0,
+        cache_dir: str | None = None,
+        on_bad_file: str = "error",
+        on_empty: str = "keep",
+    ) -> None:
+        super().__init__()
+        if root is None or str(root) in ("", "???"):
+            raise ValueError(
+                "data.root is not set: export NUSCENES_ROOT=/path/to/nuscenes or pass data.root=..."
+            )
+        self.root = Path(root)
+        self.version = version
+        self.splits = {"train": train_split, "val": val_split, "test": test_split or val_split}
+        self.nsweeps = nsweeps
+        self.point_features = tuple(point_features)
+        self.point_range = tuple(float(v) for v in point_range)
+        self.state_filter = self._make_filter(state_filter)
+        self.rcs_noise_std = rcs_noise_std
+        self.augment = dict(augment) if augment else None
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.pin_memory = pin_memory
+        self.persistent_workers = persistent_workers and num_workers > 0
+        self.generate = dict(generate) if generate else None
+        self.seed = seed
+        self.cache_dir = cache_dir
+        self.on_bad_file, self.on_empty = on_bad_file, on_empty
+        self.datasets: dict[str, NuScenesRadarDataset] = {}
+
+    @staticmethod
+    def _make_filter(config: dict[str, Any] | None) -> StateFilter:
+        if not config:
+            return StateFilter()
+        config = dict(config)
+        if config.pop("disabled", False):
+            return StateFilter.disabled()
+        defaults = StateFilter()
+        return StateFilter(
+            **{
+                k: tuple(config.get(k, getattr(defaults, k)))
+                for k in ("invalid_states", "dynprop_states", "ambig_states")
+            }
+        )
+
+    def prepare_data(self) -> None:
+        """Generate the synthetic set if configured and absent; build the index caches (locked)."""
+        with file_lock(self.root.parent / f".{self.root.name}.lock"):
+            if not (self.root / self.version).is_dir():
+                if self.generate is None:
+                    raise FileNotFoundError(
+                        f"nuScenes version folder not found: {self.root / self.version} "
+                        "(set data.root / NUSCENES_ROOT and data.version, or use data=synthetic)"
+                    )
+                from radet.data.synthetic import generate
+
+                log.info("writing the synthetic dataset to %s (%s)", self.root, self.generate)
+                generate(self.root, overwrite=self.root.exists(), **self.generate)
+            for split in dict.fromkeys(self.splits.values()):
+                load_or_build_index(self.root, self.version, split, self.nsweeps, self.cache_dir)
+
+    def _dataset(self, stage: str) -> NuScenesRadarDataset:
+        transforms = []
+        if stage == "train":
+            if self.rcs_noise_std > 0:
+                transforms.append(RCSNoise(self.rcs_noise_std))
+            if self.augment is not None:
+                transforms.append(GlobalAugment(**self.augment))
+        return NuScenesRadarDataset(
+            self.root,
+            self.version,
+            self.splits[stage],
+            nsweeps=self.nsweeps,
+            point_features=self.point_features,
+            point_range=self.point_range,
+            state_filter=self.state_filter,
+            transforms=transforms,
+            seed=self.seed,
+            cache_dir=self.cache_dir,
+            on_bad_file=self.on_bad_file,
+            on_empty=self.on_empty,
+        )
+
+    def setup(self, stage: str | None = None) -> None:
+        wanted = {"fit": ("train", "val"), "validate": ("val",), "test": ("test",), "predict": ("test",)}
+        for name in wanted.get(stage, ("train", "val", "test")) if stage else ("train", "val", "test"):
+            if name not in self.datasets:
+                self.datasets[name] = self._dataset(name)
+
+    def set_epoch(self, epoch: int) -> None:
+        """New training-transform randomness for ``epoch`` (reaches persistent workers)."""
+        if "train" in self.datasets:
+            self.datasets["train"].set_epoch(epoch)
+
+    def _loader(self, name: str, shuffle: bool) -> DataLoader:
+        if name not in self.datasets:
+            self.setup({"train": "fit", "val": "validate", "test": "test"}[name])
+        return DataLoader(
+            self.datasets[name],
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            pin_memory=self.pin_memory,
+            persistent_workers=self.persistent_workers,
+            collate_fn=collate_samples,
+            drop_last=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        return self._loader("train", shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        return self._loader("val", shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return self._loader("test", shuffle=False)

@@ -1,0 +1,347 @@
+"""The sample index: everything a worker needs to load a sample, built once from the nuScenes tables.
+
+Per sample: token, timestamp, scene, the reference pose (ego at the LIDAR_TOP keyframe), for each
+radar the files of its last ``nsweeps`` sweeps with their sensor -> reference transforms and time
+lags, and the ground-truth boxes in the reference frame. Ragged data (sweeps, boxes) are flat
+arrays with per-sample offsets, so the index is a handful of numpy arrays: cheap to share with
+DataLoader workers (no ``NuScenes`` object, no pickled dicts) and to cache as ``.npz``.
+
+The cache lives in ``cache_dir`` (default ``<root>/.radet_cache``), one file per (version, split,
+settings); it records the size and mtime of the tables it was built from and is rebuilt when any
+changed. Splits are the official ones by scene name (``create_splits_scenes``).
+
+Fewer than ``nsweeps`` sweeps exist at the start of a scene: the index then holds the sweeps
+that exist (``sweep_count`` tells how many) — the devkit's ``from_file_multisweep`` does the same.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import tempfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+from nuscenes.eval.detection.constants import DETECTION_NAMES
+from nuscenes.eval.detection.utils import category_to_detection_name
+from nuscenes.utils.splits import create_splits_scenes
+
+from radet.data.geometry import invert_pose, pose_matrix
+
+log = logging.getLogger(__name__)
+
+RADAR_CHANNELS: tuple[str, ...] = (
+    "RADAR_FRONT",
+    "RADAR_FRONT_LEFT",
+    "RADAR_FRONT_RIGHT",
+    "RADAR_BACK_LEFT",
+    "RADAR_BACK_RIGHT",
+)
+#: Detection classes in label order (the devkit's order).
+CLASS_NAMES: tuple[str, ...] = tuple(DETECTION_NAMES)
+INDEX_FORMAT = 1  # bump when the arrays below change meaning
+_TABLES = (
+    "scene",
+    "sample",
+    "sample_data",
+    "ego_pose",
+    "calibrated_sensor",
+    "sensor",
+    "sample_annotation",
+    "instance",
+    "category",
+)
+
+
+@dataclass
+class SampleIndex:
+    """Flat arrays describing S samples, W sweeps and B boxes.
+
+    Attributes:
+        tokens: [S] sample tokens. timestamps: [S] int64 microseconds. scene_names: [S].
+        reference_to_global: [S, 4, 4] float64, pose of the reference frame (ego at the LIDAR_TOP keyframe).
+        sweep_offsets: [S + 1] int64; sample i owns sweeps sweep_offsets[i]:sweep_offsets[i + 1].
+        sweep_prefixes: [P] bytes, shared starts of file names; sweep_prefix: [W] int32 into them;
+        sweep_suffix: [W] bytes, the rest of each file name (relative to the dataset root).
+        sweep_channel: [W] int8 index into :data:`RADAR_CHANNELS`.
+        sweep_to_reference: [W, 3, 4] float32, rows of the sensor -> reference transform.
+        sweep_time_lag: [W] float32 seconds, t_ref - t_sweep.
+        box_offsets: [S + 1] int64; boxes: [B, 9] float32 (x, y, z, w, l, h, yaw, vx, vy) in the
+        reference frame (m, rad, m/s; vx, vy NaN when the track has no neighbour within the devkit's
+        time window). labels: [B] int64 into :data:`CLASS_NAMES`. num_lidar_pts, num_radar_pts: [B] int32.
+        ego_distance: [B] float32 BEV distance of the box centre from the ego (m).
+    """
+
+    tokens: np.ndarray
+    timestamps: np.ndarray
+    scene_names: np.ndarray
+    reference_to_global: np.ndarray
+    sweep_offsets: np.ndarray
+    sweep_prefixes: np.ndarray
+    sweep_prefix: np.ndarray
+    sweep_suffix: np.ndarray
+    sweep_channel: np.ndarray
+    sweep_to_reference: np.ndarray
+    sweep_time_lag: np.ndarray
+    box_offsets: np.ndarray
+    boxes: np.ndarray
+    labels: np.ndarray
+    num_lidar_pts: np.ndarray
+    num_radar_pts: np.ndarray
+    ego_distance: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.tokens)
+
+    def sweeps(self, i: int) -> list[tuple[str, str, np.ndarray, float]]:
+        """Sample i's sweeps: (file relative to the root, channel, sensor->reference [4, 4], time lag s)."""
+        out = []
+        for w in range(self.sweep_offsets[i], self.sweep_offsets[i + 1]):
+            transform = np.eye(4)
+            transform[:3] = self.sweep_to_reference[w]
+            name = (self.sweep_prefixes[self.sweep_prefix[w]] + self.sweep_suffix[w]).decode()
+            out.append(
+                (name, RADAR_CHANNELS[self.sweep_channel[w]], transform, float(self.sweep_time_lag[w]))
+            )
+        return out
+
+    def sweep_count(self, i: int) -> dict[str, int]:
+        """Number of sweeps of each radar of sample i (fewer than nsweeps at the start of a scene)."""
+        channels = self.sweep_channel[self.sweep_offsets[i] : self.sweep_offsets[i + 1]]
+        return {c: int((channels == k).sum()) for k, c in enumerate(RADAR_CHANNELS)}
+
+    def box_slice(self, i: int) -> slice:
+        return slice(int(self.box_offsets[i]), int(self.box_offsets[i + 1]))
+
+    def nbytes(self) -> int:
+        """Memory held by the arrays (bytes)."""
+        return sum(getattr(self, f.name).nbytes for f in fields(self))
+
+
+class TableError(FileNotFoundError):
+    """A nuScenes table is missing or unreadable; the message names the file."""
+
+
+def _load_table(table_root: Path, name: str) -> list[dict]:
+    path = table_root / f"{name}.json"
+    try:
+        with open(path) as handle:
+            return json.load(handle)
+    except FileNotFoundError:
+        raise TableError(f"nuScenes table not found: {path}") from None
+    except json.JSONDecodeError as error:
+        raise TableError(f"nuScenes table {path} is not valid JSON: {error}") from None
+
+
+def _split_name(filename: str) -> tuple[str, str]:
+    """Split a file name into a prefix shared by many files (up to the last '__' or '/') and the rest."""
+    cut = filename.rfind("__")
+    cut = cut + 2 if cut >= 0 else filename.rfind("/") + 1
+    return filename[:cut], filename[cut:]
+
+
+def _yaw_of(rotation: np.ndarray) -> float:
+    return float(np.arctan2(rotation[1, 0], rotation[0, 0]))
+
+
+def box_velocity(annotations: dict[str, dict], sample_times: dict[str, int], token: str) -> np.ndarray:
+    """Global velocity [3] (m/s) of an annotation: the devkit's ``NuScenes.box_velocity``, re-implemented.
+
+    Central difference over the previous and next annotation of the track (one-sided at the ends),
+    NaN for single-annotation tracks or when the time span exceeds 1.5 s (3 s for a central one).
+    """
+    current = annotations[token]
+    has_prev, has_next = current["prev"] != "", current["next"] != ""
+    if not has_prev and not has_next:
+        return np.full(3, np.nan)
+    try:
+        first = annotations[current["prev"]] if has_prev else current
+        last = annotations[current["next"]] if has_next else current
+    except KeyError as error:
+        raise TableError(
+            f"sample_annotation.json: annotation {token} links to missing annotation {error}"
+        ) from None
+    time_diff = 1e-6 * (sample_times[last["sample_token"]] - sample_times[first["sample_token"]])
+    max_time_diff = 3.0 if has_prev and has_next else 1.5
+    if time_diff > max_time_diff or time_diff <= 0:
+        return np.full(3, np.nan)
+    return (np.asarray(last["translation"]) - np.asarray(first["translation"])) / time_diff
+
+
+def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) -> SampleIndex:
+    """Build the index of ``split`` from the tables under ``root/version`` (no cache)."""
+    table_root = Path(root) / version
+    if not table_root.is_dir():
+        raise TableError(
+            f"nuScenes version folder not found: {table_root} (check data.root and data.version)"
+        )
+    splits = create_splits_scenes()
+    if split not in splits:
+        raise KeyError(f"unknown split '{split}'; official splits: {sorted(splits)}")
+    tables = {name: _load_table(table_root, name) for name in _TABLES}
+    by_token = {name: {row["token"]: row for row in rows} for name, rows in tables.items()}
+    channel_of_sensor = {row["token"]: row["channel"] for row in tables["sensor"]}
+    channel_of_calibration = {
+        row["token"]: channel_of_sensor[row["sensor_token"]] for row in tables["calibrated_sensor"]
+    }
+    keyframes: dict[str, dict[str, dict]] = {}
+    for row in tables["sample_data"]:
+        if row["is_key_frame"]:
+            keyframes.setdefault(row["sample_token"], {})[
+                channel_of_calibration[row["calibrated_sensor_token"]]
+            ] = row
+    category_name = {row["token"]: row["name"] for row in tables["category"]}
+    class_of_instance = {
+        row["token"]: category_to_detection_name(category_name[row["category_token"]])
+        for row in tables["instance"]
+    }
+    annotations_of: dict[str, list[dict]] = {}
+    for row in tables["sample_annotation"]:
+        annotations_of.setdefault(row["sample_token"], []).append(row)
+    sample_times = {row["token"]: row["timestamp"] for row in tables["sample"]}
+    scene_of = by_token["scene"]
+    wanted = set(splits[split])
+
+    def pose(record: dict) -> np.ndarray:
+        return pose_matrix(record["translation"], record["rotation"])
+
+    samples = sorted(
+        (s for s in tables["sample"] if scene_of[s["scene_token"]]["name"] in wanted),
+        key=lambda s: (scene_of[s["scene_token"]]["name"], s["timestamp"]),
+    )
+    columns: dict[str, list] = {f.name: [] for f in fields(SampleIndex)}
+    prefixes: dict[str, int] = {}
+    sweep_total = box_total = 0
+    columns["sweep_offsets"].append(0)
+    columns["box_offsets"].append(0)
+    for sample in samples:
+        data = keyframes.get(sample["token"], {})
+        missing = [c for c in ("LIDAR_TOP", *RADAR_CHANNELS) if c not in data]
+        if missing:
+            raise TableError(
+                f"{table_root}/sample_data.json: sample {sample['token']} has no keyframe for {missing}"
+            )
+        reference = data["LIDAR_TOP"]
+        reference_to_global = pose(by_token["ego_pose"][reference["ego_pose_token"]])
+        global_to_reference = invert_pose(reference_to_global)
+        columns["tokens"].append(sample["token"])
+        columns["timestamps"].append(sample["timestamp"])
+        columns["scene_names"].append(scene_of[sample["scene_token"]]["name"])
+        columns["reference_to_global"].append(reference_to_global)
+        for channel_index, channel in enumerate(RADAR_CHANNELS):
+            record = data[channel]
+            for _ in range(nsweeps):
+                sensor_to_ego = pose(by_token["calibrated_sensor"][record["calibrated_sensor_token"]])
+                ego_to_global = pose(by_token["ego_pose"][record["ego_pose_token"]])
+                transform = global_to_reference @ ego_to_global @ sensor_to_ego
+                prefix, suffix = _split_name(record["filename"])
+                columns["sweep_prefix"].append(prefixes.setdefault(prefix, len(prefixes)))
+                columns["sweep_suffix"].append(suffix)
+                columns["sweep_channel"].append(channel_index)
+                columns["sweep_to_reference"].append(transform[:3])
+                columns["sweep_time_lag"].append(1e-6 * (reference["timestamp"] - record["timestamp"]))
+                sweep_total += 1
+                if not record["prev"]:
+                    break
+                if record["prev"] not in by_token["sample_data"]:
+                    raise TableError(
+                        f"{table_root}/sample_data.json: {record['token']} links to missing prev "
+                        f"{record['prev']}"
+                    )
+                record = by_token["sample_data"][record["prev"]]
+        columns["sweep_offsets"].append(sweep_total)
+        rotation_to_reference = global_to_reference[:3, :3]
+        for ann in annotations_of.get(sample["token"], []):
+            label = class_of_instance[ann["instance_token"]]
+            if label is None:
+                continue  # not one of the 10 detection classes (e.g. animals, bicycle racks)
+            centre = global_to_reference[:3, :3] @ np.asarray(ann["translation"]) + global_to_reference[:3, 3]
+            yaw = _yaw_of(rotation_to_reference @ pose_matrix([0, 0, 0], ann["rotation"])[:3, :3])
+            velocity = rotation_to_reference @ box_velocity(
+                by_token["sample_annotation"], sample_times, ann["token"]
+            )
+            width, length, height = ann["size"]
+            columns["boxes"].append([*centre, width, length, height, yaw, velocity[0], velocity[1]])
+            columns["labels"].append(CLASS_NAMES.index(label))
+            columns["num_lidar_pts"].append(ann["num_lidar_pts"])
+            columns["num_radar_pts"].append(ann["num_radar_pts"])
+            columns["ego_distance"].append(float(np.hypot(centre[0], centre[1])))
+            box_total += 1
+        columns["box_offsets"].append(box_total)
+    columns["sweep_prefixes"] = list(prefixes)
+    return SampleIndex(
+        tokens=np.asarray(columns["tokens"], dtype="U32"),
+        timestamps=np.asarray(columns["timestamps"], dtype=np.int64),
+        scene_names=np.asarray(columns["scene_names"], dtype="U16"),
+        reference_to_global=np.asarray(columns["reference_to_global"], dtype=np.float64).reshape(-1, 4, 4),
+        sweep_offsets=np.asarray(columns["sweep_offsets"], dtype=np.int64),
+        sweep_prefixes=np.asarray([p.encode() for p in columns["sweep_prefixes"]], dtype=bytes),
+        sweep_prefix=np.asarray(columns["sweep_prefix"], dtype=np.int32),
+        sweep_suffix=np.asarray([s.encode() for s in columns["sweep_suffix"]], dtype=bytes),
+        sweep_channel=np.asarray(columns["sweep_channel"], dtype=np.int8),
+        sweep_to_reference=np.asarray(columns["sweep_to_reference"], dtype=np.float32).reshape(-1, 3, 4),
+        sweep_time_lag=np.asarray(columns["sweep_time_lag"], dtype=np.float32),
+        box_offsets=np.asarray(columns["box_offsets"], dtype=np.int64),
+        boxes=np.asarray(columns["boxes"], dtype=np.float32).reshape(-1, 9),
+        labels=np.asarray(columns["labels"], dtype=np.int64),
+        num_lidar_pts=np.asarray(columns["num_lidar_pts"], dtype=np.int32),
+        num_radar_pts=np.asarray(columns["num_radar_pts"], dtype=np.int32),
+        ego_distance=np.asarray(columns["ego_distance"], dtype=np.float32),
+    )
+
+
+def _fingerprint(table_root: Path) -> dict[str, list[int]]:
+    out = {}
+    for name in _TABLES:
+        stat = (table_root / f"{name}.json").stat()
+        out[name] = [stat.st_size, stat.st_mtime_ns]
+    return out
+
+
+def cache_path(cache_dir: Path, version: str, split: str, nsweeps: int) -> Path:
+    """Cache file of one (version, split, settings); the settings hash changes the name."""
+    settings = json.dumps(
+        {"format": INDEX_FORMAT, "nsweeps": nsweeps, "channels": RADAR_CHANNELS}, sort_keys=True
+    )
+    digest = hashlib.sha1(settings.encode()).hexdigest()[:10]
+    return cache_dir / f"index-{version}-{split}-{digest}.npz"
+
+
+def load_or_build_index(
+    root: str | Path, version: str, split: str, nsweeps: int = 7, cache_dir: str | Path | None = None
+) -> SampleIndex:
+    """The index of ``split``, read from the cache when it is fresh, else built and cached (atomically)."""
+    root = Path(root)
+    table_root = root / version
+    if not table_root.is_dir():
+        raise TableError(
+            f"nuScenes version folder not found: {table_root} (check data.root and data.version)"
+        )
+    cache_dir = Path(cache_dir) if cache_dir is not None else root / ".radet_cache"
+    path = cache_path(cache_dir, version, split, nsweeps)
+    try:
+        fingerprint = _fingerprint(table_root)
+    except FileNotFoundError as error:
+        raise TableError(f"nuScenes table not found: {error.filename}") from None
+    if path.is_file():
+        with np.load(path, allow_pickle=False) as cached:
+            if json.loads(str(cached["meta"])) == fingerprint:
+                log.debug("sample index read from %s", path)
+                return SampleIndex(**{f.name: cached[f.name] for f in fields(SampleIndex)})
+        log.info("sample index cache %s is stale (tables changed): rebuilding", path)
+    index = build_index(root, version, split, nsweeps)
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=cache_dir, suffix=".npz.partial")
+    try:
+        with os.fdopen(handle, "wb") as stream:
+            arrays = {f.name: getattr(index, f.name) for f in fields(SampleIndex)}
+            np.savez(stream, meta=np.asarray(json.dumps(fingerprint)), **arrays)
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    log.info("sample index of %s/%s (%d samples) cached in %s", version, split, len(index), path)
+    return index

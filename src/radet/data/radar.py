@@ -1,0 +1,182 @@
+"""Radar files -> points in the reference frame: the PCD reader, the devkit's state filters, aggregation.
+
+The reference frame of a sample is the ego frame at the timestamp of its LIDAR_TOP keyframe
+(x forward, y left, z up, metres). For every sweep s of every radar the index holds the
+4x4 transform ``sensor -> ego(t_s) -> global -> ego(t_ref)``; positions go through all of it and
+the velocity vectors (vx_comp, vy_comp) through its rotation (the devkit's
+``from_file_multisweep`` transforms positions only). The ego-motion compensated radial velocity
+is computed in the sensor frame, v_r = (x vx_comp + y vy_comp) / sqrt(x^2 + y^2), and does not
+depend on the frame.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+#: Columns :func:`aggregate_sweeps` can produce, in this order of preference for docs.
+POINT_COLUMNS: tuple[str, ...] = ("x", "y", "z", "v_r", "rcs", "dt", "vx", "vy")
+
+_PCD_TYPES = {
+    ("F", 2): "<f2",
+    ("F", 4): "<f4",
+    ("F", 8): "<f8",
+    ("I", 1): "<i1",
+    ("I", 2): "<i2",
+    ("I", 4): "<i4",
+    ("I", 8): "<i8",
+    ("U", 1): "<u1",
+    ("U", 2): "<u2",
+    ("U", 4): "<u4",
+    ("U", 8): "<u8",
+}
+
+
+class RadarFileError(ValueError):
+    """A radar file that cannot be read; the message starts with its path."""
+
+
+def read_radar_pcd(path: str | Path) -> np.ndarray:
+    """Read a nuScenes radar PCD into a structured array, one record per point, fields as in the header.
+
+    One numpy dtype is built from the header and the payload is viewed through it, so values are
+    bit-identical to the devkit's ``RadarPointCloud.from_file`` (filters disabled). A file whose
+    first record is NaN is an empty frame (nuScenes' convention) and yields zero records.
+
+    Raises:
+        FileNotFoundError: no such file. RadarFileError: malformed header or truncated payload.
+    """
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise FileNotFoundError(f"radar file not found: {path}") from None
+    header_end = raw.find(b"DATA binary\n")
+    if not raw.startswith(b"#") or header_end < 0:
+        raise RadarFileError(f"{path}: not a binary PCD file (no '# .PCD' header ending in 'DATA binary')")
+    fields: dict[str, list[str]] = {}
+    for line in raw[:header_end].decode("ascii", errors="replace").splitlines()[1:]:
+        key, *values = line.split()
+        fields[key] = values
+    try:
+        names, sizes, types = fields["FIELDS"], [int(s) for s in fields["SIZE"]], fields["TYPE"]
+        width, height = int(fields["WIDTH"][0]), int(fields["HEIGHT"][0])
+        counts = [int(c) for c in fields.get("COUNT", ["1"] * len(names))]
+    except (KeyError, ValueError, IndexError) as error:
+        raise RadarFileError(f"{path}: malformed PCD header ({error!r})") from None
+    if (
+        not (len(names) == len(sizes) == len(types) == len(counts))
+        or height != 1
+        or any(c != 1 for c in counts)
+    ):
+        raise RadarFileError(
+            f"{path}: unsupported PCD header (FIELDS/SIZE/TYPE/COUNT mismatch or HEIGHT != 1)"
+        )
+    try:
+        dtype = np.dtype([(n, _PCD_TYPES[(t, s)]) for n, t, s in zip(names, types, sizes, strict=True)])
+    except KeyError as error:
+        raise RadarFileError(f"{path}: unsupported PCD field type {error}") from None
+    start = header_end + len(b"DATA binary\n")
+    payload = width * dtype.itemsize
+    if len(raw) - start < payload:
+        raise RadarFileError(
+            f"{path}: truncated: header announces {width} points ({payload} bytes), got {len(raw) - start}"
+        )
+    records = np.frombuffer(raw, dtype=dtype, count=width, offset=start).copy()
+    if width > 0 and np.isnan(records[0]["x"]):
+        return records[:0]
+    return records
+
+
+@dataclass(frozen=True)
+class StateFilter:
+    """The devkit's radar state filters (same semantics and defaults as ``RadarPointCloud``).
+
+    A record is kept when its invalid_state, dyn_prop and ambig_state are all in the allowed sets.
+    ``StateFilter.disabled()`` keeps everything. Defaults: invalid 0, dyn_prop 0-6, ambig 3.
+    """
+
+    invalid_states: tuple[int, ...] = (0,)
+    dynprop_states: tuple[int, ...] = tuple(range(7))
+    ambig_states: tuple[int, ...] = (3,)
+
+    @classmethod
+    def disabled(cls) -> StateFilter:
+        everything = tuple(range(18))
+        return cls(everything, everything, everything)
+
+    def mask(self, records: np.ndarray) -> np.ndarray:
+        """Boolean [N] of the records to keep."""
+        return (
+            np.isin(records["invalid_state"], self.invalid_states)
+            & np.isin(records["dyn_prop"], self.dynprop_states)
+            & np.isin(records["ambig_state"], self.ambig_states)
+        )
+
+    def __call__(self, records: np.ndarray) -> np.ndarray:
+        return records[self.mask(records)]
+
+
+def sweep_points(
+    records: np.ndarray, sensor_to_reference: np.ndarray, time_lag: float
+) -> dict[str, np.ndarray]:
+    """Columns of one sweep in the reference frame.
+
+    Args:
+        records: radar records of one sweep (sensor frame).
+        sensor_to_reference: [4, 4] transform sensor -> ego(t_sweep) -> global -> ego(t_ref).
+        time_lag: t_ref - t_sweep in seconds (>= 0 for past sweeps).
+
+    Returns:
+        float64 columns [N] keyed by :data:`POINT_COLUMNS`: x, y, z (m, reference frame), v_r (m/s,
+        compensated radial velocity), rcs (dBsm), dt (s), vx, vy (compensated radial velocity vector
+        rotated into the reference frame, m/s).
+    """
+    position = np.stack([records["x"], records["y"], records["z"]], axis=1).astype(np.float64)
+    velocity = np.stack([records["vx_comp"], records["vy_comp"], np.zeros(len(records))], axis=1).astype(
+        np.float64
+    )
+    rotation, translation = sensor_to_reference[:3, :3], sensor_to_reference[:3, 3]
+    moved = position @ rotation.T + translation
+    turned = velocity @ rotation.T
+    radius = np.hypot(position[:, 0], position[:, 1])
+    radial = (position[:, 0] * velocity[:, 0] + position[:, 1] * velocity[:, 1]) / np.maximum(radius, 1e-6)
+    return {
+        "x": moved[:, 0],
+        "y": moved[:, 1],
+        "z": moved[:, 2],
+        "v_r": radial,
+        "rcs": records["rcs"].astype(np.float64),
+        "dt": np.full(len(records), float(time_lag)),
+        "vx": turned[:, 0],
+        "vy": turned[:, 1],
+    }
+
+
+def aggregate_sweeps(
+    sweeps: Sequence[tuple[np.ndarray, np.ndarray, float]],
+    columns: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
+    point_range: tuple[float, float, float, float] | None = (-60.0, -60.0, 60.0, 60.0),
+) -> np.ndarray:
+    """Concatenate sweeps into one float32 point array [N, len(columns)] in the reference frame.
+
+    Args:
+        sweeps: (records, sensor_to_reference [4, 4], time_lag s) per sweep, records already filtered.
+        columns: names from :data:`POINT_COLUMNS`, in output order.
+        point_range: (x_min, y_min, x_max, y_max) in metres; points outside [min, max) are cropped.
+    """
+    unknown = [c for c in columns if c not in POINT_COLUMNS]
+    if unknown:
+        raise KeyError(f"unknown point columns {unknown}; choose from {list(POINT_COLUMNS)}")
+    parts = [sweep_points(records, transform, lag) for records, transform, lag in sweeps]
+    if not parts:
+        return np.zeros((0, len(columns)), dtype=np.float32)
+    merged = {c: np.concatenate([p[c] for p in parts]).astype(np.float32) for c in set(columns) | {"x", "y"}}
+    keep = np.ones(len(merged["x"]), dtype=bool)
+    if point_range is not None:  # on the float32 values, so no returned point lies outside the range
+        x_min, y_min, x_max, y_max = point_range
+        keep = (merged["x"] >= x_min) & (merged["x"] < x_max) & (merged["y"] >= y_min) & (merged["y"] < y_max)
+    return np.stack([merged[c][keep] for c in columns], axis=1).reshape(-1, len(columns))

@@ -1,0 +1,186 @@
+"""NuScenesRadarDataset and RadarDataModule: shapes, noise, augmentation, bad input."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from radet.data.collate import collate_samples
+from radet.data.datamodule import RadarDataModule
+from radet.data.dataset import EmptySampleError, NuScenesRadarDataset
+from radet.data.radar import RadarFileError, StateFilter
+from radet.data.synthetic import generate
+from radet.data.transforms import GlobalAugment, RCSNoise
+
+
+def _datamodule(root: Path, **overrides) -> RadarDataModule:
+    settings = dict(
+        root=None if root is None else str(root),
+        version="v1.0-mini",
+        train_split="mini_train",
+        val_split="mini_val",
+        batch_size=3,
+        point_features=("x", "y", "v_r", "rcs", "dt", "vx", "vy"),
+    )
+    return RadarDataModule(**{**settings, **overrides})
+
+
+@pytest.mark.parametrize("stage", ["train", "val", "test"])
+def test_a_batch_of_each_loader_has_the_documented_layout(synthetic_root: Path, stage: str) -> None:
+    datamodule = _datamodule(synthetic_root)
+    datamodule.prepare_data()
+    datamodule.setup()
+    loader = getattr(datamodule, f"{stage}_dataloader")()
+    batch = next(iter(loader))
+    assert batch.batch_size == 3 and batch.point_features == ("x", "y", "v_r", "rcs", "dt", "vx", "vy")
+    assert batch.points.dtype == torch.float32 and batch.points.shape[1] == 7
+    assert batch.batch_index.dtype == torch.int64 and batch.batch_index.shape == batch.points.shape[:1]
+    assert set(batch.batch_index.tolist()) == {0, 1, 2}
+    assert batch.gt_boxes.dtype == torch.float32 and batch.gt_boxes.shape[::2] == (3, 9)
+    assert batch.gt_labels.shape == batch.gt_mask.shape == batch.gt_boxes.shape[:2]
+    assert (batch.gt_labels[~batch.gt_mask] == -1).all() and (batch.gt_labels[batch.gt_mask] >= 0).all()
+    dataset = datamodule.datasets[stage]
+    for b in range(3):  # the batch holds exactly the samples it names
+        sample = dataset[int(batch.indices[b])]
+        assert sample["sample_token"] == batch.sample_tokens[b]
+        if stage != "train":
+            np.testing.assert_array_equal(batch.points[batch.batch_index == b].numpy(), sample["points"])
+        assert int(batch.gt_mask[b].sum()) == len(sample["gt_boxes"])
+    assert (batch.points[:, :2].abs() <= 60).all()
+
+
+def test_rcs_noise_only_in_training_and_reproducible(synthetic_root: Path) -> None:
+    datamodule = _datamodule(synthetic_root, seed=5)
+    datamodule.setup("fit")
+    train = datamodule.datasets["train"]
+    clean = NuScenesRadarDataset(
+        synthetic_root, "v1.0-mini", "mini_train", point_features=train.point_features
+    )
+    rcs = train.point_features.index("rcs")
+    noise = np.concatenate([train[i]["points"][:, rcs] - clean[i]["points"][:, rcs] for i in range(3)])
+    assert len(noise) > 500
+    assert abs(noise.mean()) < 0.1 and 0.63 < noise.std() < 0.77  # N(0, 0.7) per point
+    np.testing.assert_array_equal(
+        np.delete(train[0]["points"], rcs, 1), np.delete(clean[0]["points"], rcs, 1)
+    )
+    again = _datamodule(synthetic_root, seed=5)
+    again.setup("fit")
+    np.testing.assert_array_equal(again.datasets["train"][1]["points"], train[1]["points"])
+    first = train[1]["points"].copy()
+    datamodule.set_epoch(1)
+    assert not np.array_equal(train[1]["points"], first)  # new noise next epoch
+    val = datamodule.val_dataloader().dataset
+    np.testing.assert_array_equal(
+        val[0]["points"],
+        NuScenesRadarDataset(synthetic_root, "v1.0-mini", "mini_val", point_features=train.point_features)[0][
+            "points"
+        ],
+    )
+
+
+def test_global_augmentation_moves_points_velocities_and_boxes_together(synthetic_root: Path) -> None:
+    dataset = NuScenesRadarDataset(
+        synthetic_root,
+        "v1.0-mini",
+        "mini_val",
+        point_features=("x", "y", "z", "v_r", "rcs", "dt", "vx", "vy"),
+    )
+    sample = dataset[2]
+    augment = GlobalAugment(flip_probability=1.0, max_rotation=1.0, scale_range=(0.9, 1.1))
+    moved = augment(sample, np.random.default_rng(3))
+    p, q = sample["points"], moved["points"]
+    b, c = sample["gt_boxes"], moved["gt_boxes"]
+    # closed form: the rigid-plus-scale map is recovered from two points and must fit them all
+    scale = np.linalg.norm(q[1, :2] - q[0, :2]) / np.linalg.norm(p[1, :2] - p[0, :2])
+    flipped = p[:, :2] * [1, -1]
+    angle = np.arctan2(q[0, 1], q[0, 0]) - np.arctan2(flipped[0, 1], flipped[0, 0])
+    rotation = np.array([[np.cos(angle), -np.sin(angle)], [np.sin(angle), np.cos(angle)]])
+    np.testing.assert_allclose(q[:, :2], scale * flipped @ rotation.T, atol=1e-3)
+    np.testing.assert_allclose(q[:, 6:8], (p[:, 6:8] * [1, -1]) @ rotation.T, atol=1e-4)
+    np.testing.assert_allclose(q[:, 3], p[:, 3])  # v_r is invariant
+    np.testing.assert_allclose(c[:, :2], scale * (b[:, :2] * [1, -1]) @ rotation.T, atol=1e-3)
+    np.testing.assert_allclose(c[:, 3:6], scale * b[:, 3:6], rtol=1e-5)
+    yaw = (c[:, 6] - (-b[:, 6] + angle) + np.pi) % (2 * np.pi) - np.pi
+    np.testing.assert_allclose(yaw, 0.0, atol=1e-5)
+    finite = np.isfinite(b[:, 7])
+    np.testing.assert_allclose(c[finite, 7:9], (b[finite, 7:9] * [1, -1]) @ rotation.T, atol=1e-4)
+    assert np.array_equal(RCSNoise(0.0)(sample, np.random.default_rng(0))["points"], p)
+
+
+def test_state_filter_config(synthetic_root: Path) -> None:
+    filtered = NuScenesRadarDataset(synthetic_root, "v1.0-mini", "mini_val")[0]["points"]
+    everything = NuScenesRadarDataset(
+        synthetic_root, "v1.0-mini", "mini_val", state_filter=StateFilter.disabled()
+    )[0]["points"]
+    assert len(filtered) < len(everything)
+    datamodule = _datamodule(synthetic_root, state_filter={"disabled": True})
+    assert datamodule.state_filter == StateFilter.disabled()
+    assert _datamodule(synthetic_root, state_filter={"ambig_states": [3, 4]}).state_filter == StateFilter(
+        ambig_states=(3, 4)
+    )
+
+
+@pytest.fixture
+def damaged_root(tmp_path: Path) -> Path:
+    root = generate(tmp_path / "nuscenes", seed=2, scenes=2, duration=2.0)
+    return root
+
+
+def test_bad_radar_files_error_or_counted_skip(damaged_root: Path) -> None:
+    dataset = NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val")
+    truncated, _, _, _ = dataset.index.sweeps(1)[2]
+    raw = (damaged_root / truncated).read_bytes()
+    (damaged_root / truncated).write_bytes(raw[:-60])
+    with pytest.raises(RadarFileError, match=Path(truncated).name):
+        dataset[1]
+    missing, _, _, _ = dataset.index.sweeps(2)[0]
+    (damaged_root / missing).unlink()
+    with pytest.raises(FileNotFoundError, match=Path(missing).name):
+        dataset[2]
+    skipping = NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val", on_bad_file="skip")
+    assert skipping[1] is None and skipping[2] is None and skipping[0] is not None
+    assert skipping.skipped["bad_file"] == 2
+    batch = collate_samples([skipping[0], skipping[1], skipping[3]])
+    assert batch.batch_size == 2 and batch.sample_tokens == [
+        skipping[0]["sample_token"],
+        skipping[3]["sample_token"],
+    ]
+    assert collate_samples([None]).batch_size == 0
+
+
+def test_samples_without_points_in_range(damaged_root: Path) -> None:
+    far_away = (1000.0, 1000.0, 1001.0, 1001.0)
+    kept = NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val", point_range=far_away)[0]
+    assert kept["points"].shape == (0, 5) and kept["points"].dtype == np.float32
+    batch = collate_samples([kept])
+    assert batch.points.shape == (0, 5) and batch.batch_size == 1
+    with pytest.raises(EmptySampleError, match=kept["sample_token"]):
+        NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val", point_range=far_away, on_empty="error")[0]
+    skipping = NuScenesRadarDataset(
+        damaged_root, "v1.0-mini", "mini_val", point_range=far_away, on_empty="skip"
+    )
+    assert skipping[0] is None and skipping.skipped["empty"] == 1
+
+
+def test_datamodule_bad_configuration_messages(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="NUSCENES_ROOT"):
+        _datamodule(None)
+    with pytest.raises(FileNotFoundError, match="data.root"):
+        _datamodule(tmp_path / "nowhere").prepare_data()
+    with pytest.raises(KeyError, match="speed"):
+        NuScenesRadarDataset(tmp_path, "v1.0-mini", "mini_val", point_features=("x", "speed"))
+
+
+def test_prepare_data_generates_the_synthetic_set_once(tmp_path: Path, monkeypatch) -> None:
+    datamodule = _datamodule(tmp_path / "synthetic", generate={"seed": 0, "scenes": 2, "duration": 2.0})
+    datamodule.prepare_data()
+    assert (tmp_path / "synthetic" / "v1.0-mini" / "sample.json").is_file()
+    marker = tmp_path / "synthetic" / "v1.0-mini" / "scene.json"
+    stamp = marker.stat().st_mtime_ns
+    datamodule.prepare_data()
+    assert marker.stat().st_mtime_ns == stamp  # not regenerated
+    shutil.rmtree(tmp_path / "synthetic" / ".radet_cache")
