@@ -141,3 +141,19 @@ def test_missing_tables_and_folders_are_named(private_root: Path, tmp_path: Path
     split = "mini_val" if scene in create_splits_scenes()["mini_val"] else "mini_train"
     with pytest.raises(TableError, match=f"sample_annotation.json.*{linked['next']}"):
         index_module.build_index(broken, "v1.0-mini", split)
+
+
+def test_attributes_equal_the_devkit_and_racks_are_indexed(synthetic_root: Path, nusc) -> None:
+    from radet.data.index import ATTRIBUTES
+
+    index = load_or_build_index(synthetic_root, "v1.0-mini", "mini_train")
+    for i, token in enumerate(index.tokens):
+        expected = []
+        for ann_token in nusc.get("sample", str(token))["anns"]:
+            ann = nusc.get("sample_annotation", ann_token)
+            if category_to_detection_name(ann["category_name"]) is not None:
+                names = [nusc.get("attribute", t)["name"] for t in ann["attribute_tokens"]]
+                expected.append(names[0] if names else "")
+        ours = [ATTRIBUTES[a] if a >= 0 else "" for a in index.attributes[index.box_slice(i)]]
+        assert sorted(ours) == sorted(expected)
+    assert len(index.racks) == 0 and index.rack_offsets[-1] == 0  # the synthetic world has no bicycle racks

@@ -25,7 +25,7 @@ from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
-from nuscenes.eval.detection.constants import DETECTION_NAMES
+from nuscenes.eval.detection.constants import ATTRIBUTE_NAMES, DETECTION_NAMES
 from nuscenes.eval.detection.utils import category_to_detection_name
 from nuscenes.utils.splits import create_splits_scenes
 
@@ -42,7 +42,9 @@ RADAR_CHANNELS: tuple[str, ...] = (
 )
 #: Detection classes in label order (the devkit's order).
 CLASS_NAMES: tuple[str, ...] = tuple(DETECTION_NAMES)
-INDEX_FORMAT = 1  # bump when the arrays below change meaning
+#: Attribute names in the order of ``SampleIndex.attributes`` (-1: no attribute).
+ATTRIBUTES: tuple[str, ...] = tuple(ATTRIBUTE_NAMES)
+INDEX_FORMAT = 2  # bump when the arrays below change meaning
 _TABLES = (
     "scene",
     "sample",
@@ -53,6 +55,7 @@ _TABLES = (
     "sample_annotation",
     "instance",
     "category",
+    "attribute",
 )
 
 
@@ -72,7 +75,10 @@ class SampleIndex:
         box_offsets: [S + 1] int64; boxes: [B, 9] float32 (x, y, z, w, l, h, yaw, vx, vy) in the
         reference frame (m, rad, m/s; vx, vy NaN when the track has no neighbour within the devkit's
         time window). labels: [B] int64 into :data:`CLASS_NAMES`. num_lidar_pts, num_radar_pts: [B] int32.
+        attributes: [B] int8 into :data:`ATTRIBUTES`, -1 for none.
         ego_distance: [B] float32 BEV distance of the box centre from the ego (m).
+        rack_offsets: [S + 1] int64; racks: [R, 7] float32 (x, y, z, w, l, h, yaw) bicycle racks in the
+        reference frame (the official evaluation drops bicycles and motorcycles parked in them).
     """
 
     tokens: np.ndarray
@@ -91,7 +97,10 @@ class SampleIndex:
     labels: np.ndarray
     num_lidar_pts: np.ndarray
     num_radar_pts: np.ndarray
+    attributes: np.ndarray
     ego_distance: np.ndarray
+    rack_offsets: np.ndarray
+    racks: np.ndarray
 
     def __len__(self) -> int:
         return len(self.tokens)
@@ -115,6 +124,9 @@ class SampleIndex:
 
     def box_slice(self, i: int) -> slice:
         return slice(int(self.box_offsets[i]), int(self.box_offsets[i + 1]))
+
+    def rack_slice(self, i: int) -> slice:
+        return slice(int(self.rack_offsets[i]), int(self.rack_offsets[i + 1]))
 
     def nbytes(self) -> int:
         """Memory held by the arrays (bytes)."""
@@ -194,14 +206,15 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
                 channel_of_calibration[row["calibrated_sensor_token"]]
             ] = row
     category_name = {row["token"]: row["name"] for row in tables["category"]}
+    category_of_instance = {row["token"]: category_name[row["category_token"]] for row in tables["instance"]}
     class_of_instance = {
-        row["token"]: category_to_detection_name(category_name[row["category_token"]])
-        for row in tables["instance"]
+        token: category_to_detection_name(name) for token, name in category_of_instance.items()
     }
     annotations_of: dict[str, list[dict]] = {}
     for row in tables["sample_annotation"]:
         annotations_of.setdefault(row["sample_token"], []).append(row)
     sample_times = {row["token"]: row["timestamp"] for row in tables["sample"]}
+    attribute_name = {row["token"]: row["name"] for row in tables["attribute"]}
     scene_of = by_token["scene"]
     wanted = set(splits[split])
 
@@ -214,9 +227,10 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
     )
     columns: dict[str, list] = {f.name: [] for f in fields(SampleIndex)}
     prefixes: dict[str, int] = {}
-    sweep_total = box_total = 0
+    sweep_total = box_total = rack_total = 0
     columns["sweep_offsets"].append(0)
     columns["box_offsets"].append(0)
+    columns["rack_offsets"].append(0)
     for sample in samples:
         data = keyframes.get(sample["token"], {})
         missing = [c for c in ("LIDAR_TOP", *RADAR_CHANNELS) if c not in data]
@@ -256,10 +270,18 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
         rotation_to_reference = global_to_reference[:3, :3]
         for ann in annotations_of.get(sample["token"], []):
             label = class_of_instance[ann["instance_token"]]
-            if label is None:
-                continue  # not one of the 10 detection classes (e.g. animals, bicycle racks)
             centre = global_to_reference[:3, :3] @ np.asarray(ann["translation"]) + global_to_reference[:3, 3]
             yaw = _yaw_of(rotation_to_reference @ pose_matrix([0, 0, 0], ann["rotation"])[:3, :3])
+            if category_of_instance[ann["instance_token"]] == "static_object.bicycle_rack":
+                columns["racks"].append([*centre, *ann["size"], yaw])
+                rack_total += 1
+            if label is None:
+                continue  # not one of the 10 detection classes (e.g. animals, bicycle racks)
+            names = [attribute_name[t] for t in ann["attribute_tokens"]]
+            if len(names) > 1:
+                raise TableError(
+                    f"sample_annotation.json: annotation {ann['token']} has {len(names)} attributes"
+                )
             velocity = rotation_to_reference @ box_velocity(
                 by_token["sample_annotation"], sample_times, ann["token"]
             )
@@ -268,9 +290,11 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
             columns["labels"].append(CLASS_NAMES.index(label))
             columns["num_lidar_pts"].append(ann["num_lidar_pts"])
             columns["num_radar_pts"].append(ann["num_radar_pts"])
+            columns["attributes"].append(ATTRIBUTES.index(names[0]) if names else -1)
             columns["ego_distance"].append(float(np.hypot(centre[0], centre[1])))
             box_total += 1
         columns["box_offsets"].append(box_total)
+        columns["rack_offsets"].append(rack_total)
     columns["sweep_prefixes"] = list(prefixes)
     return SampleIndex(
         tokens=np.asarray(columns["tokens"], dtype="U32"),
@@ -289,7 +313,10 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
         labels=np.asarray(columns["labels"], dtype=np.int64),
         num_lidar_pts=np.asarray(columns["num_lidar_pts"], dtype=np.int32),
         num_radar_pts=np.asarray(columns["num_radar_pts"], dtype=np.int32),
+        attributes=np.asarray(columns["attributes"], dtype=np.int8),
         ego_distance=np.asarray(columns["ego_distance"], dtype=np.float32),
+        rack_offsets=np.asarray(columns["rack_offsets"], dtype=np.int64),
+        racks=np.asarray(columns["racks"], dtype=np.float32).reshape(-1, 7),
     )
 
 
