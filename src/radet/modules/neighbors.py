@@ -1,0 +1,108 @@
+"""Fixed-radius nearest-neighbour search between two batched point sets, without a Q x S matrix.
+
+Supports are bucketed on a hash grid whose cells are (slightly more than) the radius wide, keyed by
+(batch, bucket) and sorted; each query scans the 3 x 3 buckets around its own with two
+``torch.searchsorted`` calls per bucket, so only candidate pairs of the same batch element are
+ever materialised.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from radet.modules.rulebook import kernel_offsets
+
+# Buckets a bit wider than the radius: two points within r then always lie in adjacent buckets,
+# even after float rounding of the bucket computation.
+_BUCKET_MARGIN = 1.001
+
+
+def radius_neighbors(
+    query_xy: Tensor,
+    query_batch: Tensor,
+    support_xy: Tensor,
+    support_batch: Tensor,
+    radius: float,
+    max_neighbors: int,
+) -> Tensor:
+    """The nearest (at most ``max_neighbors``) supports within ``radius`` of each query.
+
+    A support p is a neighbour of query q when both have the same batch index and
+    ``||p - q||^2 <= radius^2`` (inclusive, computed in the inputs' dtype).
+
+    Args:
+        query_xy: [Q, D] float positions (metres for the BEV users).
+        query_batch: [Q] int batch index of each query.
+        support_xy: [S, D] float positions.
+        support_batch: [S] int batch index of each support.
+        radius: search radius, > 0.
+        max_neighbors: columns of the result.
+
+    Returns:
+        [Q, max_neighbors] int64 support indices ordered by increasing distance (ties: lower support
+        index first), padded with the shadow index S.
+    """
+    if radius <= 0 or max_neighbors < 1:
+        raise ValueError(
+            f"radius_neighbors: need radius > 0 and max_neighbors >= 1, got {radius}, {max_neighbors}"
+        )
+    if query_xy.shape[1] != support_xy.shape[1] or query_xy.shape[1] not in (2, 3):
+        raise ValueError(
+            f"radius_neighbors: xy must be [N, 2] or [N, 3], got {query_xy.shape} / {support_xy.shape}"
+        )
+    device = query_xy.device
+    n_q, n_s, dim = query_xy.shape[0], support_xy.shape[0], query_xy.shape[1]
+    out = torch.full((n_q, max_neighbors), n_s, dtype=torch.int64, device=device)
+    if n_q == 0 or n_s == 0:
+        return out
+    all_xy = torch.cat([query_xy, support_xy]).double()
+    if not bool(torch.isfinite(all_xy).all()):
+        raise ValueError("radius_neighbors: non-finite point coordinates")
+
+    # Bucket indices >= 1 and < extent - 1, so the +-1 neighbour buckets never wrap into another row.
+    cell = radius * _BUCKET_MARGIN
+    origin = all_xy.min(0).values - cell
+    q_bucket = torch.floor((query_xy.double() - origin) / cell).long()
+    s_bucket = torch.floor((support_xy.double() - origin) / cell).long()
+    extent = (torch.maximum(q_bucket.max(0).values, s_bucket.max(0).values) + 2).tolist()
+
+    def bucket_key(batch: Tensor, bucket: Tensor) -> Tensor:
+        key = batch.long()
+        for d in range(dim):
+            key = key * extent[d] + bucket[..., d]
+        return key
+
+    s_keys, s_order = torch.sort(bucket_key(support_batch, s_bucket), stable=True)
+    if dim == 2:
+        off = kernel_offsets(3, 1, device)
+    else:
+        g = torch.arange(-1, 2, device=device)
+        off = torch.stack(torch.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    n_off = off.shape[0]
+    q_keys = bucket_key(query_batch[:, None], q_bucket[:, None, :] + off).reshape(-1)  # [Q * n_off]
+    lo = torch.searchsorted(s_keys, q_keys)
+    count = torch.searchsorted(s_keys, q_keys, right=True) - lo
+
+    # Expand (query, bucket) segments into candidate pairs.
+    total = int(count.sum())
+    seg = torch.repeat_interleave(torch.arange(q_keys.numel(), device=device), count)
+    seg_shift = (lo - (torch.cumsum(count, 0) - count)).index_select(0, seg)
+    cand_s = s_order.index_select(0, torch.arange(total, device=device) + seg_shift)
+    cand_q = torch.repeat_interleave(torch.arange(n_q, device=device), count.view(n_q, n_off).sum(1))
+    d2 = (support_xy.index_select(0, cand_s) - query_xy.index_select(0, cand_q)).square().sum(1)
+    keep = (d2 <= radius * radius).nonzero().squeeze(1)
+    cand_s, cand_q, d2 = cand_s.index_select(0, keep), cand_q.index_select(0, keep), d2.index_select(0, keep)
+
+    # Order by (query, distance, support index): sort by the unique pair key q * S + s, then stable
+    # sorts by distance and by query (least significant key first).
+    order = torch.argsort(cand_q * n_s + cand_s)
+    order = order.index_select(0, torch.argsort(d2.index_select(0, order), stable=True))
+    order = order.index_select(0, torch.argsort(cand_q.index_select(0, order), stable=True))
+    cand_s, cand_q = cand_s.index_select(0, order), cand_q.index_select(0, order)
+    per_query = torch.bincount(cand_q, minlength=n_q)
+    first_of_query = (torch.cumsum(per_query, 0) - per_query).index_select(0, cand_q)
+    rank = torch.arange(cand_q.numel(), device=device) - first_of_query
+    first = rank < max_neighbors
+    out[cand_q[first], rank[first]] = cand_s[first]
+    return out

@@ -1,0 +1,174 @@
+"""Sparse 2D convolutions as gather-GEMM-scatter over a rule book (exact, differentiable, CPU/CUDA).
+
+Weights are stored exactly like ``torch.nn.Conv2d``'s, [out, in, k, k] (row u of the kernel along
+the grid's i axis), and initialised the same way, so a layer's weight can be handed to
+``F.conv2d`` unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+from radet.modules.rulebook import (
+    RuleBook,
+    RuleBookCache,
+    strided_output_shape,
+    strided_rulebook,
+    submanifold_rulebook,
+)
+from radet.modules.sparse_grid import SparseGrid
+
+# Above this fraction of filled (output, offset) slots one dense [M, K*C_in] GEMM beats K scattered
+# ones; below it the per-offset pairs win by skipping the empty slots (CPU, 32 -> 64 channels:
+# pairs 1.5x faster at fill 0.4 (raw radar cells), table 1.35x faster at 0.87 (after voxel padding)).
+_TABLE_DENSITY = 0.55
+
+
+def rulebook_conv(
+    features: Tensor,
+    weight: Tensor,
+    rulebook: RuleBook,
+    bias: Tensor | None = None,
+    algorithm: str = "auto",
+) -> Tensor:
+    """out[o] = bias + sum_k W_k^T f[neighbors[o, k]] over the rule book's pairs.
+
+    Args:
+        features: [M_in, C_in].
+        weight: [K, C_in, C_out], offset order of the rule book.
+        rulebook: pairs for M_in inputs and M_out outputs.
+        bias: [C_out] or None.
+        algorithm: "table" (gather the [M_out, K] neighbour table, shadow rows included, then one
+            [M_out, K*C_in] x [K*C_in, C_out] GEMM), "pairs" (per offset: gather its pairs, GEMM,
+            ``index_add_`` into the outputs), or "auto" (by the rule book's fill ratio).
+
+    Returns:
+        [M_out, C_out].
+    """
+    k, c_in, c_out = weight.shape
+    m_out = rulebook.num_outputs
+    if algorithm == "auto":
+        algorithm = "table" if m_out and rulebook.num_pairs >= _TABLE_DENSITY * m_out * k else "pairs"
+    elif algorithm not in ("table", "pairs"):
+        raise ValueError(f"rulebook_conv: unknown algorithm {algorithm!r}")
+    if algorithm == "table":
+        padded = torch.cat([features, features.new_zeros((1, c_in))])  # shadow row
+        gathered = padded.index_select(0, rulebook.neighbors.reshape(-1)).view(m_out, k * c_in)
+        out = gathered @ weight.reshape(k * c_in, c_out)
+    else:
+        centre = rulebook.identity_offset
+        out = features @ weight[centre] if centre is not None else features.new_zeros((m_out, c_out))
+        start = 0
+        for kk, n in enumerate(rulebook.counts):
+            if n and kk != centre:
+                in_idx = rulebook.in_index[start : start + n]
+                out_idx = rulebook.out_index[start : start + n]
+                out.index_add_(0, out_idx, features.index_select(0, in_idx) @ weight[kk])
+            start += n
+    if bias is not None:
+        out = out + bias
+    return out
+
+
+class _ConvBase(nn.Module):
+    def __init__(self, in_channels: int, out_channels: int, kernel_size: int, bias: bool) -> None:
+        super().__init__()
+        self.in_channels, self.out_channels, self.kernel_size = in_channels, out_channels, kernel_size
+        self.weight = nn.Parameter(torch.empty(out_channels, in_channels, kernel_size, kernel_size))
+        self.bias = nn.Parameter(torch.empty(out_channels)) if bias else None
+        self.reset_parameters()
+
+    def reset_parameters(self) -> None:
+        """As ``nn.Conv2d``: kaiming_uniform(a=sqrt(5)) weight, bias ~ U(+-1/sqrt(fan_in))."""
+        nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
+        if self.bias is not None:
+            bound = 1.0 / math.sqrt(self.in_channels * self.kernel_size**2)
+            nn.init.uniform_(self.bias, -bound, bound)
+
+    def gemm_weight(self) -> Tensor:
+        """The weight as [K, C_in, C_out], offset k = u * kernel_size + v (a differentiable view)."""
+        return self.weight.permute(2, 3, 1, 0).reshape(-1, self.in_channels, self.out_channels)
+
+    def _check(self, grid: SparseGrid) -> None:
+        if grid.num_channels != self.in_channels:
+            raise ValueError(
+                f"{type(self).__name__}: expected {self.in_channels} input channels, got {grid.num_channels}"
+            )
+
+    def extra_repr(self) -> str:
+        bias = self.bias is not None
+        return f"{self.in_channels}, {self.out_channels}, kernel_size={self.kernel_size}, bias={bias}"
+
+
+class SubMConv2d(_ConvBase):
+    """Submanifold sparse convolution: the output sites are the input sites.
+
+    Equals ``F.conv2d(grid.dense(), weight, bias, padding=dilation * (k // 2), dilation=dilation)``
+    read at the active sites. The rule book is built once per structure and shared by all layers
+    with the same kernel size and dilation.
+    """
+
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel_size: int = 3, bias: bool = True, dilation: int = 1
+    ) -> None:
+        if kernel_size % 2 != 1:
+            raise ValueError(f"SubMConv2d needs an odd kernel_size, got {kernel_size}")
+        self.dilation = dilation
+        super().__init__(in_channels, out_channels, kernel_size, bias)
+
+    def rulebook(self, grid: SparseGrid) -> RuleBook:
+        return grid.cache.get(
+            grid.coords,
+            ("subm", self.kernel_size, self.dilation),
+            lambda: submanifold_rulebook(grid.coords, grid.spatial_shape, self.kernel_size, self.dilation),
+        )
+
+    def forward(self, grid: SparseGrid) -> SparseGrid:
+        """grid: features [M, C_in] -> same structure, features [M, C_out]."""
+        self._check(grid)
+        out = rulebook_conv(grid.features, self.gemm_weight(), self.rulebook(grid), self.bias)
+        return grid.replace_features(out)
+
+
+class SparseConv2d(_ConvBase):
+    """Regular (not submanifold) strided sparse convolution, for downsampling.
+
+    Output site (I, J) reads input (I * stride + u - p, J * stride + v - p), p = (k - 1) // 2; the
+    output sites are those whose receptive field holds an active input; the output grid has shape
+    (ceil(H / stride), ceil(W / stride)) and stride ``grid.stride * stride``. Dense equivalent:
+    ``F.conv2d(x, weight, bias, stride=stride, padding=p)`` with ``x`` zero-padded at the bottom/right
+    to the size that gives that shape (only matters for k = 2 and odd H or W).
+    """
+
+    def __init__(
+        self, in_channels: int, out_channels: int, kernel_size: int = 3, stride: int = 2, bias: bool = True
+    ) -> None:
+        if kernel_size not in (2, 3) or stride < 1:
+            raise ValueError(
+                f"SparseConv2d supports kernel_size 2 or 3 and stride >= 1, got {kernel_size}, {stride}"
+            )
+        self.stride = stride
+        super().__init__(in_channels, out_channels, kernel_size, bias)
+
+    def structure(self, grid: SparseGrid) -> tuple[Tensor, RuleBook, RuleBookCache]:
+        """(output coords, rule book, output cache), memoised on the input structure."""
+
+        def build() -> tuple[Tensor, RuleBook, RuleBookCache]:
+            coords, rb = strided_rulebook(grid.coords, grid.spatial_shape, self.kernel_size, self.stride)
+            return coords, rb, RuleBookCache()
+
+        return grid.cache.get(grid.coords, ("strided", self.kernel_size, self.stride), build)
+
+    def forward(self, grid: SparseGrid) -> SparseGrid:
+        """grid: [M, C_in] on (H, W) -> new structure [M_out, C_out] on (ceil(H/s), ceil(W/s))."""
+        self._check(grid)
+        coords, rb, cache = self.structure(grid)
+        out = rulebook_conv(grid.features, self.gemm_weight(), rb, self.bias)
+        shape = strided_output_shape(grid.spatial_shape, self.stride)
+        return SparseGrid(out, coords, shape, grid.stride * self.stride, grid.batch_size, cache)
+
+    def extra_repr(self) -> str:
+        return super().extra_repr() + f", stride={self.stride}"
