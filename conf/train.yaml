@@ -11,3 +11,12 @@ defaults:
 
 task_name: train
 seed: 0
+
+# The BEV grid (paper: [-60, 60) m in x and y, 0.5 m cells), read by data, renderers, backbone and heads.
+grid:
+  _target_: radet.modules.sparse.BEVGrid
+  x_min: -60.0
+  x_max: 60.0
+  y_min: -60.0
+  y_max: 60.0
+  cell_size: 0.5

@@ -20,7 +20,9 @@ def test_every_variant_composes(variant: str) -> None:
         cfg = compose(config_name="train", overrides=[f"model={variant}"])
     assert cfg.model.name == variant
     renderer, backbone = variant.split("_")
-    assert (cfg.model.renderer_name, cfg.model.backbone_name) == (renderer, backbone)
+    expected = {"spp": "SPP", "skpbev": "SKPBEV", "skpp": "MultiGridRenderer"}[renderer]
+    assert cfg.model.renderer._target_.endswith(expected)
+    assert cfg.model.backbone.block == {"sscn": "ssc", "dpvcn": "dpvc"}[backbone]
     assert cfg.data._target_ == "radet.data.datamodule.RadarDataModule" and cfg.data.version == "v1.0-mini"
 
 
@@ -32,7 +34,7 @@ def test_data_configs_instantiate(tmp_path) -> None:
             config_name="train", overrides=[f"paths.data_dir={tmp_path}"], return_hydra_config=True
         )
         real = compose(config_name="train", overrides=["data=nuscenes", "data.root=/data/sets/nuscenes"])
-    datamodule = instantiate({k: v for k, v in synthetic.data.items()}, _convert_="all")
+    datamodule = instantiate(synthetic.data, _convert_="all")
     assert str(datamodule.root) == f"{tmp_path}/synthetic" and datamodule.generate["scenes"] == 10
     assert real.data.version == "v1.0-trainval" and real.data.generate is None
     assert (real.data.train_split, real.data.val_split) == ("train", "val")

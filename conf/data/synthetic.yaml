@@ -8,8 +8,9 @@ val_split: mini_val
 test_split: null
 nsweeps: 7
 point_features: [x, y, v_r, rcs, dt]
-point_range: [-60.0, -60.0, 60.0, 60.0]
+point_range: ['${grid.x_min}', '${grid.y_min}', '${grid.x_max}', '${grid.y_max}']
 state_filter: null  # the devkit's defaults; {disabled: true} keeps every return
+min_distance: 1.0  # drop returns within 1 m of their sensor, as the devkit's from_file_multisweep
 rcs_noise_std: 0.7
 augment: null  # e.g. {flip_probability: 0.5, max_rotation: 0.785, scale_range: [0.95, 1.05]}
 batch_size: 32

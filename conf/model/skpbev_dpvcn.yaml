@@ -1,4 +1,9 @@
-# Paper variant skpbev_dpvcn: renderer skpbev, backbone dpvcn. The modules are composed here (issue 5).
+# Paper variant skpbev_dpvcn: renderer skpbev, backbone dpvcn; `model/renderer=... model/backbone=...` also work.
+defaults:
+  - renderer: skpbev
+  - backbone: dpvcn
+  - head: center
+  - _self_
+
+_target_: radet.modules.detector.SparseRadarDetector
 name: skpbev_dpvcn
-renderer_name: skpbev
-backbone_name: dpvcn

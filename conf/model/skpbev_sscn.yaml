@@ -1,4 +1,9 @@
-# Paper variant skpbev_sscn: renderer skpbev, backbone sscn. The modules are composed here (issue 5).
+# Paper variant skpbev_sscn: renderer skpbev, backbone sscn; `model/renderer=... model/backbone=...` also work.
+defaults:
+  - renderer: skpbev
+  - backbone: sscn
+  - head: center
+  - _self_
+
+_target_: radet.modules.detector.SparseRadarDetector
 name: skpbev_sscn
-renderer_name: skpbev
-backbone_name: sscn

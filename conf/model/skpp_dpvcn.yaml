@@ -1,4 +1,9 @@
-# Paper variant skpp_dpvcn: renderer skpp, backbone dpvcn. The modules are composed here (issue 5).
+# Paper variant skpp_dpvcn: renderer skpp, backbone dpvcn; `model/renderer=... model/backbone=...` also work.
+defaults:
+  - renderer: skpp
+  - backbone: dpvcn
+  - head: center
+  - _self_
+
+_target_: radet.modules.detector.SparseRadarDetector
 name: skpp_dpvcn
-renderer_name: skpp
-backbone_name: dpvcn

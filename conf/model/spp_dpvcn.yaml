@@ -1,4 +1,9 @@
-# Paper variant spp_dpvcn: renderer spp, backbone dpvcn. The modules are composed here (issue 5).
+# Paper variant spp_dpvcn: renderer spp, backbone dpvcn; `model/renderer=... model/backbone=...` also work.
+defaults:
+  - renderer: spp
+  - backbone: dpvcn
+  - head: center
+  - _self_
+
+_target_: radet.modules.detector.SparseRadarDetector
 name: spp_dpvcn
-renderer_name: spp
-backbone_name: dpvcn

@@ -1,4 +1,9 @@
-# Paper variant spp_sscn: renderer spp, backbone sscn. The modules are composed here (issue 5).
+# Paper variant spp_sscn: renderer spp, backbone sscn; `model/renderer=... model/backbone=...` also work.
+defaults:
+  - renderer: spp
+  - backbone: sscn
+  - head: center
+  - _self_
+
+_target_: radet.modules.detector.SparseRadarDetector
 name: spp_sscn
-renderer_name: spp
-backbone_name: sscn

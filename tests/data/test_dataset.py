@@ -141,14 +141,18 @@ def test_bad_radar_files_error_or_counted_skip(damaged_root: Path) -> None:
     (damaged_root / missing).unlink()
     with pytest.raises(FileNotFoundError, match=Path(missing).name):
         dataset[2]
+    # consecutive samples share sweeps (7 sweeps span more than a sample period): every sample using
+    # a damaged file is skipped, and only those
+    affected = {
+        i for i in range(len(dataset)) if {truncated, missing} & {n for n, *_ in dataset.index.sweeps(i)}
+    }
     skipping = NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val", on_bad_file="skip")
-    assert skipping[1] is None and skipping[2] is None and skipping[0] is not None
-    assert skipping.skipped["bad_file"] == 2
-    batch = collate_samples([skipping[0], skipping[1], skipping[3]])
-    assert batch.batch_size == 2 and batch.sample_tokens == [
-        skipping[0]["sample_token"],
-        skipping[3]["sample_token"],
-    ]
+    loaded = [skipping[i] for i in range(len(skipping))]
+    assert {i for i, sample in enumerate(loaded) if sample is None} == affected
+    assert skipping.skipped["bad_file"] == len(affected) and 1 in affected and 2 in affected
+    batch = collate_samples(loaded)
+    assert batch.batch_size == len(loaded) - len(affected)
+    assert batch.sample_tokens == [s["sample_token"] for s in loaded if s is not None]
     assert collate_samples([None]).batch_size == 0
 
 

@@ -95,7 +95,7 @@ def test_second_construction_reads_the_cache(private_root: Path, monkeypatch) ->
     def no_tables(*args, **kwargs):
         raise AssertionError("tables parsed although the cache is fresh")
 
-    monkeypatch.setattr(index_module, "_load_table", no_tables)
+    monkeypatch.setattr(index_module, "load_table", no_tables)
     second = load_or_build_index(private_root, "v1.0-mini", "mini_val")
     for name in first.__dataclass_fields__:
         np.testing.assert_array_equal(getattr(first, name), getattr(second, name))
@@ -104,8 +104,8 @@ def test_second_construction_reads_the_cache(private_root: Path, monkeypatch) ->
 def test_stale_or_differently_configured_cache_is_rebuilt(private_root: Path, monkeypatch) -> None:
     load_or_build_index(private_root, "v1.0-mini", "mini_val")
     calls = []
-    original = index_module._load_table
-    monkeypatch.setattr(index_module, "_load_table", lambda *a: calls.append(a[1]) or original(*a))
+    original = index_module.load_table
+    monkeypatch.setattr(index_module, "load_table", lambda *a: calls.append(a[1]) or original(*a))
     table = private_root / "v1.0-mini" / "sample_annotation.json"
     rows = json.loads(table.read_text())
     for row in rows:

@@ -194,7 +194,7 @@ def test_radar_returns_come_from_the_objects(nusc) -> None:
                 cars_near += 1
                 cars_near_seen += ann["num_radar_pts"] > 0
     assert count_agrees / count_total > 0.99  # num_radar_pts = devkit's count (float32 edge cases aside)
-    assert 0.2 < inside_any / total < 0.7  # objects and clutter both present
+    assert 0.12 < inside_any / total < 0.7  # objects and clutter both present (nuScenes: mostly clutter)
     assert cars_near > 50 and 0.45 < cars_near_seen / cars_near < 0.95
     errors = np.abs(np.array(velocity_errors))
     assert len(errors) > 30

@@ -51,6 +51,7 @@ class RadarDataModule(L.LightningDataModule):
         nsweeps, point_features, point_range: see :class:`NuScenesRadarDataset`.
         state_filter: dict of the devkit's filter sets (``invalid_states``, ``dynprop_states``,
             ``ambig_states``) or None for the devkit's defaults; ``{"disabled": true}`` keeps all.
+        min_distance: drop returns within this box distance (m) of their sensor (devkit default 1 m).
         rcs_noise_std: std (dBsm) of the training RCS noise (the paper: 0.7; 0 disables it).
         augment: kwargs of :class:`GlobalAugment` for training, or None (off, the default).
         batch_size, num_workers, pin_memory, persistent_workers: DataLoader settings
@@ -72,6 +73,7 @@ class RadarDataModule(L.LightningDataModule):
         point_features: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
         point_range: Sequence[float] = (-60.0, -60.0, 60.0, 60.0),
         state_filter: dict[str, Any] | None = None,
+        min_distance: float = 1.0,
         rcs_noise_std: float = 0.7,
         augment: dict[str, Any] | None = None,
         batch_size: int = 32,
@@ -96,6 +98,7 @@ class RadarDataModule(L.LightningDataModule):
         self.point_features = tuple(point_features)
         self.point_range = tuple(float(v) for v in point_range)
         self.state_filter = self._make_filter(state_filter)
+        self.min_distance = min_distance
         self.rcs_noise_std = rcs_noise_std
         self.augment = dict(augment) if augment else None
         self.batch_size = batch_size
@@ -154,6 +157,7 @@ class RadarDataModule(L.LightningDataModule):
             point_features=self.point_features,
             point_range=self.point_range,
             state_filter=self.state_filter,
+            min_distance=self.min_distance,
             transforms=transforms,
             seed=self.seed,
             cache_dir=self.cache_dir,

@@ -45,6 +45,8 @@ class NuScenesRadarDataset(Dataset):
         point_features: output columns, from :data:`~radet.data.radar.POINT_COLUMNS`.
         point_range: (x_min, y_min, x_max, y_max) crop in metres, reference frame.
         state_filter: the devkit's radar state filters (``StateFilter.disabled()`` keeps all).
+        min_distance: drop returns within this box distance of their sensor (the devkit's
+            ``remove_close`` as ``from_file_multisweep`` applies it, default 1 m; 0 keeps all).
         transforms: training transforms, applied in order with a per-sample generator.
         seed: seed of the transforms' randomness; sample i of epoch e uses (seed, e, i).
         cache_dir: where the index cache goes (default ``<root>/.radet_cache``).
@@ -64,6 +66,7 @@ class NuScenesRadarDataset(Dataset):
         point_features: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
         point_range: tuple[float, float, float, float] = (-60.0, -60.0, 60.0, 60.0),
         state_filter: StateFilter | None = None,
+        min_distance: float = 1.0,
         transforms: Sequence[Transform] = (),
         seed: int = 0,
         cache_dir: str | Path | None = None,
@@ -83,6 +86,7 @@ class NuScenesRadarDataset(Dataset):
         self.point_features = tuple(point_features)
         self.point_range = tuple(point_range)
         self.state_filter = state_filter if state_filter is not None else StateFilter()
+        self.min_distance = min_distance
         self.transforms = list(transforms)
         self.seed = seed
         # In shared memory, so that set_epoch reaches persistent DataLoader workers too.
@@ -104,11 +108,14 @@ class NuScenesRadarDataset(Dataset):
 
     def load_points(self, i: int) -> np.ndarray:
         """Aggregated, filtered, cropped points [N, F] of sample i, before transforms."""
-        sweeps = []
-        for name, _, transform, lag in self.index.sweeps(i):
-            records = self.state_filter(read_radar_pcd(self.root / name))
-            sweeps.append((records, transform, lag))
-        return aggregate_sweeps(sweeps, self.point_features, self.point_range)
+        root = str(self.root)
+        sweeps = [
+            (read_radar_pcd(f"{root}/{name}"), transform, lag)
+            for name, _, transform, lag in self.index.sweeps(i)
+        ]
+        return aggregate_sweeps(
+            sweeps, self.point_features, self.point_range, self.state_filter, self.min_distance
+        )
 
     def __getitem__(self, i: int) -> dict | None:
         token = str(self.index.tokens[i])

@@ -44,7 +44,7 @@ RADAR_CHANNELS: tuple[str, ...] = (
 CLASS_NAMES: tuple[str, ...] = tuple(DETECTION_NAMES)
 #: Attribute names in the order of ``SampleIndex.attributes`` (-1: no attribute).
 ATTRIBUTES: tuple[str, ...] = tuple(ATTRIBUTE_NAMES)
-INDEX_FORMAT = 2  # bump when the arrays below change meaning
+INDEX_FORMAT = 3  # bump when the arrays below change meaning
 _TABLES = (
     "scene",
     "sample",
@@ -107,15 +107,22 @@ class SampleIndex:
 
     def sweeps(self, i: int) -> list[tuple[str, str, np.ndarray, float]]:
         """Sample i's sweeps: (file relative to the root, channel, sensor->reference [4, 4], time lag s)."""
-        out = []
-        for w in range(self.sweep_offsets[i], self.sweep_offsets[i + 1]):
-            transform = np.eye(4)
-            transform[:3] = self.sweep_to_reference[w]
-            name = (self.sweep_prefixes[self.sweep_prefix[w]] + self.sweep_suffix[w]).decode()
-            out.append(
-                (name, RADAR_CHANNELS[self.sweep_channel[w]], transform, float(self.sweep_time_lag[w]))
+        start, stop = int(self.sweep_offsets[i]), int(self.sweep_offsets[i + 1])
+        transforms = np.zeros((stop - start, 4, 4))  # one array; each sweep gets a [4, 4] view of it
+        transforms[:, :3] = self.sweep_to_reference[start:stop]
+        transforms[:, 3, 3] = 1.0
+        prefixes = self.sweep_prefixes
+        return [
+            ((prefixes[p] + suffix).decode(), RADAR_CHANNELS[c], transform, lag)
+            for p, suffix, c, transform, lag in zip(
+                self.sweep_prefix[start:stop].tolist(),
+                self.sweep_suffix[start:stop].tolist(),
+                self.sweep_channel[start:stop].tolist(),
+                transforms,
+                self.sweep_time_lag[start:stop].tolist(),
+                strict=True,
             )
-        return out
+        ]
 
     def sweep_count(self, i: int) -> dict[str, int]:
         """Number of sweeps of each radar of sample i (fewer than nsweeps at the start of a scene)."""
@@ -137,7 +144,8 @@ class TableError(FileNotFoundError):
     """A nuScenes table is missing or unreadable; the message names the file."""
 
 
-def _load_table(table_root: Path, name: str) -> list[dict]:
+def load_table(table_root: Path, name: str) -> list[dict]:
+    """The rows of ``table_root/name.json``; :class:`TableError` naming the file if missing or invalid."""
     path = table_root / f"{name}.json"
     try:
         with open(path) as handle:
@@ -176,7 +184,8 @@ def box_velocity(annotations: dict[str, dict], sample_times: dict[str, int], tok
         raise TableError(
             f"sample_annotation.json: annotation {token} links to missing annotation {error}"
         ) from None
-    time_diff = 1e-6 * (sample_times[last["sample_token"]] - sample_times[first["sample_token"]])
+    # the devkit's arithmetic exactly (1e-6 * t1 - 1e-6 * t0), so the metrics match DetectionEval's
+    time_diff = 1e-6 * sample_times[last["sample_token"]] - 1e-6 * sample_times[first["sample_token"]]
     max_time_diff = 3.0 if has_prev and has_next else 1.5
     if time_diff > max_time_diff or time_diff <= 0:
         return np.full(3, np.nan)
@@ -193,7 +202,7 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
     splits = create_splits_scenes()
     if split not in splits:
         raise KeyError(f"unknown split '{split}'; official splits: {sorted(splits)}")
-    tables = {name: _load_table(table_root, name) for name in _TABLES}
+    tables = {name: load_table(table_root, name) for name in _TABLES}
     by_token = {name: {row["token"]: row for row in rows} for name, rows in tables.items()}
     channel_of_sensor = {row["token"]: row["channel"] for row in tables["sensor"]}
     channel_of_calibration = {

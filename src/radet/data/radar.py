@@ -11,8 +11,10 @@ depend on the frame.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -49,16 +51,47 @@ def read_radar_pcd(path: str | Path) -> np.ndarray:
     Raises:
         FileNotFoundError: no such file. RadarFileError: malformed header or truncated payload.
     """
-    path = Path(path)
     try:
-        raw = path.read_bytes()
+        raw = _read_bytes(path)
     except FileNotFoundError:
         raise FileNotFoundError(f"radar file not found: {path}") from None
     header_end = raw.find(b"DATA binary\n")
     if not raw.startswith(b"#") or header_end < 0:
         raise RadarFileError(f"{path}: not a binary PCD file (no '# .PCD' header ending in 'DATA binary')")
+    dtype, width, problem = _parse_header(raw[:header_end])
+    if problem:
+        raise RadarFileError(f"{path}: {problem}")
+    start = header_end + len(b"DATA binary\n")
+    payload = width * dtype.itemsize
+    if len(raw) - start < payload:
+        raise RadarFileError(
+            f"{path}: truncated: header announces {width} points ({payload} bytes), got {len(raw) - start}"
+        )
+    # bytearray: a writable copy of the payload, much cheaper than copying a structured array
+    records = np.frombuffer(bytearray(raw[start : start + payload]), dtype=dtype)
+    if width > 0 and np.isnan(records[0]["x"]):
+        return records[:0]
+    return records
+
+
+def _read_bytes(path: str | Path) -> bytes:
+    """The file's bytes through the bare OS calls: a sample reads ~35 small files, and ``open()``'s
+    buffered-file machinery costs as much as the read itself."""
+    descriptor = os.open(path, os.O_RDONLY)
+    try:
+        chunks = []
+        while chunk := os.read(descriptor, 1 << 16):
+            chunks.append(chunk)
+        return b"".join(chunks)
+    finally:
+        os.close(descriptor)
+
+
+@lru_cache(maxsize=1024)
+def _parse_header(header: bytes) -> tuple[np.dtype | None, int, str | None]:
+    """(record dtype, WIDTH, None) of a PCD header, or (None, 0, what is wrong). Cached: headers repeat."""
     fields: dict[str, list[str]] = {}
-    for line in raw[:header_end].decode("ascii", errors="replace").splitlines()[1:]:
+    for line in header.decode("ascii", errors="replace").splitlines()[1:]:
         key, *values = line.split()
         fields[key] = values
     try:
@@ -66,29 +99,18 @@ def read_radar_pcd(path: str | Path) -> np.ndarray:
         width, height = int(fields["WIDTH"][0]), int(fields["HEIGHT"][0])
         counts = [int(c) for c in fields.get("COUNT", ["1"] * len(names))]
     except (KeyError, ValueError, IndexError) as error:
-        raise RadarFileError(f"{path}: malformed PCD header ({error!r})") from None
+        return None, 0, f"malformed PCD header ({error!r})"
     if (
         not (len(names) == len(sizes) == len(types) == len(counts))
         or height != 1
         or any(c != 1 for c in counts)
     ):
-        raise RadarFileError(
-            f"{path}: unsupported PCD header (FIELDS/SIZE/TYPE/COUNT mismatch or HEIGHT != 1)"
-        )
+        return None, 0, "unsupported PCD header (FIELDS/SIZE/TYPE/COUNT mismatch or HEIGHT != 1)"
     try:
         dtype = np.dtype([(n, _PCD_TYPES[(t, s)]) for n, t, s in zip(names, types, sizes, strict=True)])
     except KeyError as error:
-        raise RadarFileError(f"{path}: unsupported PCD field type {error}") from None
-    start = header_end + len(b"DATA binary\n")
-    payload = width * dtype.itemsize
-    if len(raw) - start < payload:
-        raise RadarFileError(
-            f"{path}: truncated: header announces {width} points ({payload} bytes), got {len(raw) - start}"
-        )
-    records = np.frombuffer(raw, dtype=dtype, count=width, offset=start).copy()
-    if width > 0 and np.isnan(records[0]["x"]):
-        return records[:0]
-    return records
+        return None, 0, f"unsupported PCD field type {error}"
+    return dtype, width, None
 
 
 @dataclass(frozen=True)
@@ -156,27 +178,79 @@ def sweep_points(
     }
 
 
+#: Record fields the aggregation reads.
+_VALUE_FIELDS = ("x", "y", "z", "vx_comp", "vy_comp", "rcs")
+
+
 def aggregate_sweeps(
     sweeps: Sequence[tuple[np.ndarray, np.ndarray, float]],
     columns: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
     point_range: tuple[float, float, float, float] | None = (-60.0, -60.0, 60.0, 60.0),
+    state_filter: StateFilter | None = None,
+    min_distance: float = 0.0,
 ) -> np.ndarray:
     """Concatenate sweeps into one float32 point array [N, len(columns)] in the reference frame.
 
+    The same arithmetic as :func:`sweep_points`, done once over the records of all sweeps (each
+    point carrying its sweep's transform), so the cost is a few array operations per sample.
+
     Args:
-        sweeps: (records, sensor_to_reference [4, 4], time_lag s) per sweep, records already filtered.
+        sweeps: (records, sensor_to_reference [4, 4] or [3, 4], time_lag s) per sweep.
         columns: names from :data:`POINT_COLUMNS`, in output order.
         point_range: (x_min, y_min, x_max, y_max) in metres; points outside [min, max) are cropped.
+        state_filter: the devkit's state filters, applied here (None: keep every record).
+        min_distance: drop returns with |x| < d and |y| < d in the sensor frame (the devkit's
+            ``remove_close``, default 1 m in ``from_file_multisweep``); 0 keeps all.
     """
     unknown = [c for c in columns if c not in POINT_COLUMNS]
-    if unknown:
-        raise KeyError(f"unknown point columns {unknown}; choose from {list(POINT_COLUMNS)}")
-    parts = [sweep_points(records, transform, lag) for records, transform, lag in sweeps]
-    if not parts:
+    if unknown or not columns:
+        raise KeyError(f"unknown or no point columns {list(columns)}; choose from {list(POINT_COLUMNS)}")
+    if not sweeps:
         return np.zeros((0, len(columns)), dtype=np.float32)
-    merged = {c: np.concatenate([p[c] for p in parts]).astype(np.float32) for c in set(columns) | {"x", "y"}}
-    keep = np.ones(len(merged["x"]), dtype=bool)
+    counts = [len(records) for records, _, _ in sweeps]
+    layouts = {records.dtype for records, _, _ in sweeps}
+    if len(layouts) == 1:  # the usual case: one concatenation, then each field once
+        layout = layouts.pop()
+        opaque = np.dtype((np.void, layout.itemsize))  # concatenating structured arrays promotes per field
+        records = np.concatenate([r.view(opaque) for r, _, _ in sweeps]).view(layout)
+        field = records.__getitem__
+    else:  # files of different layouts: gather the fields sweep by sweep
+
+        def field(name: str) -> np.ndarray:
+            return np.concatenate([r[name] for r, _, _ in sweeps])
+
+    values = np.stack([field(f) for f in _VALUE_FIELDS], axis=1).astype(np.float64)  # [N, 6]
+    keep = np.ones(len(values), dtype=bool)
+    if state_filter is not None:
+        keep &= np.isin(field("invalid_state"), state_filter.invalid_states, kind="table")
+        keep &= np.isin(field("dyn_prop"), state_filter.dynprop_states, kind="table")
+        keep &= np.isin(field("ambig_state"), state_filter.ambig_states, kind="table")
+    if min_distance > 0:
+        keep &= ~((np.abs(values[:, 0]) < min_distance) & (np.abs(values[:, 1]) < min_distance))
+    rows = np.repeat(np.stack([np.asarray(t, dtype=np.float64)[:3] for _, t, _ in sweeps]), counts, axis=0)[
+        keep
+    ]
+    lags = np.repeat(np.array([lag for _, _, lag in sweeps], dtype=np.float64), counts)[keep]
+    values = values[keep]
+    position = values[:, 0:3]
+    velocity = np.concatenate([values[:, 3:5], np.zeros((len(values), 1))], axis=1)
+    moved = np.einsum("nij,nj->ni", rows[:, :, :3], position) + rows[:, :, 3]
+    turned = np.einsum("nij,nj->ni", rows[:, :, :3], velocity)
+    radius = np.hypot(position[:, 0], position[:, 1])
+    radial = (position[:, 0] * velocity[:, 0] + position[:, 1] * velocity[:, 1]) / np.maximum(radius, 1e-6)
+    merged = {
+        "x": moved[:, 0],
+        "y": moved[:, 1],
+        "z": moved[:, 2],
+        "v_r": radial,
+        "rcs": values[:, 5],
+        "dt": lags,
+        "vx": turned[:, 0],
+        "vy": turned[:, 1],
+    }
+    points = np.stack([merged[c] for c in columns], axis=1).astype(np.float32)
     if point_range is not None:  # on the float32 values, so no returned point lies outside the range
+        x, y = merged["x"].astype(np.float32), merged["y"].astype(np.float32)
         x_min, y_min, x_max, y_max = point_range
-        keep = (merged["x"] >= x_min) & (merged["x"] < x_max) & (merged["y"] >= y_min) & (merged["y"] < y_max)
-    return np.stack([merged[c][keep] for c in columns], axis=1).reshape(-1, len(columns))
+        points = points[(x >= x_min) & (x < x_max) & (y >= y_min) & (y < y_max)]
+    return points

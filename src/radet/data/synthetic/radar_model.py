@@ -30,7 +30,7 @@ from radet.data.synthetic.world import TIME_STEP, World
 RANGE_NOISE = 0.12  # m
 AZIMUTH_NOISE = 0.004  # rad
 VELOCITY_NOISE = 0.08  # m/s, on the radial velocity
-FALSE_ALARMS_PER_SWEEP = 6.0
+FALSE_ALARMS_PER_SWEEP = 14.0
 
 
 @dataclass(frozen=True)

@@ -320,7 +320,7 @@ def make_world(rng: np.random.Generator, duration: float) -> World:
 
     # Static structures beside the road: walls, poles, guard rails, sign posts.
     clutter_s = (
-        np.cumsum(rng.exponential(1.2, size=int((travel + 2 * margin + 300) / 1.2) + 10)) - margin - 100
+        np.cumsum(rng.exponential(0.6, size=int((travel + 2 * margin + 300) / 0.6) + 10)) - margin - 100
     )
     clutter_lateral = rng.choice([-1.0, 1.0], size=len(clutter_s)) * rng.uniform(
         13.0, 30.0, size=len(clutter_s)

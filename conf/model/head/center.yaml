@@ -1,0 +1,22 @@
+# Sparse centre heads at two strides: coarse for large classes, fine for small ones (VRUs, cones).
+_target_: radet.modules.heads.SparseCenterHead
+in_channels: ${model.backbone.fpn_channels}
+class_names: [car, truck, bus, trailer, construction_vehicle, pedestrian, motorcycle, bicycle, traffic_cone, barrier]
+geometry: ${grid}
+branches:
+  coarse:
+    stride: 4
+    classes: [car, truck, bus, trailer, construction_vehicle, barrier]
+  fine:
+    stride: 2
+    classes: [pedestrian, motorcycle, bicycle, traffic_cone]
+hidden_channels: 64
+heatmap_weight: 1.0
+regression_weight: 0.25
+code_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2]
+score_threshold: 0.1
+top_k: 500
+nms_iou: 0.2
+max_detections: 500
+min_radius: 1
+candidates: 4
