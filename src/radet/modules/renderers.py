@@ -1,0 +1,163 @@
+"""Grid renderers: radar points + batch index -> :class:`SparseGrid` on the occupied cells S.
+
+Every renderer produces features on the same structure, S = the cells of the base grid that
+contain at least one point (``SparseGrid.from_points``), so renderers can be summed (SKPP).
+
+- :class:`SPP` (sparse PointPillars): each point is decorated with its offsets to the centre of
+  its cell and to the mean of its cell's points, mapped by Linear + BN + ReLU, and max-pooled per cell.
+- :class:`SKPBEV` (sparse KPBEV): a KPConv at each occupied cell's centre over the raw points
+  within ``radius`` (1.5 m, 15 kernel points), then BN + ReLU. Its input features are the point
+  features other than x, y plus a constant 1 (positions enter through the kernel geometry only,
+  as in KPConv; the constant lets the kernel count points).
+- :class:`MultiGridRenderer`: f = sum_k BN_k(f_k), the paper's multi-grid aggregation, written
+  once for any list of renderers; SKPP is ``MultiGridRenderer([SPP(...), SKPBEV(...)])``
+  (``conf/model/renderer/skpp.yaml``).
+
+Inputs: ``points`` [N, F] float, columns named by ``point_features`` (must hold ``x`` and ``y``,
+metres, reference frame), ``batch_index`` [N] int64, ``batch_size`` B. Points outside the grid are
+ignored.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import torch
+from torch import Tensor, nn
+
+from radet.modules.kpconv import KPConv
+from radet.modules.sparse import BEVGrid, SparseGrid
+
+
+def _xy_columns(point_features: Sequence[str]) -> tuple[int, int]:
+    names = list(point_features)
+    if "x" not in names or "y" not in names:
+        raise ValueError(f"point_features must contain 'x' and 'y', got {names}")
+    return names.index("x"), names.index("y")
+
+
+class Renderer(nn.Module):
+    """Base class: holds the grid geometry and the point layout; subclasses render features."""
+
+    def __init__(self, point_features: Sequence[str], grid: BEVGrid, out_channels: int) -> None:
+        super().__init__()
+        self.point_features = tuple(point_features)
+        self.grid = grid
+        self.out_channels = out_channels
+        self.x_column, self.y_column = _xy_columns(self.point_features)
+
+    def structure(self, points: Tensor, batch_index: Tensor, batch_size: int) -> tuple[SparseGrid, Tensor]:
+        """(occupied-cell structure S with no features, point -> row of S, -1 outside the grid) [N]."""
+        xy = points[:, [self.x_column, self.y_column]]
+        assignment = SparseGrid.from_points(xy, batch_index, self.grid, batch_size)
+        return assignment.grid, assignment.point_to_cell
+
+    def render(
+        self, points: Tensor, batch_index: Tensor, structure: SparseGrid, point_to_cell: Tensor
+    ) -> Tensor:
+        """Features [M, out_channels] on ``structure``."""
+        raise NotImplementedError
+
+    def forward(self, points: Tensor, batch_index: Tensor, batch_size: int) -> SparseGrid:
+        structure, point_to_cell = self.structure(points, batch_index, batch_size)
+        return structure.replace_features(self.render(points, batch_index, structure, point_to_cell))
+
+
+class SPP(Renderer):
+    """Sparse PointPillars: a PointNet (Linear, BN, ReLU) per point, max over each cell's points."""
+
+    def __init__(self, point_features: Sequence[str], grid: BEVGrid, out_channels: int = 32) -> None:
+        super().__init__(point_features, grid, out_channels)
+        in_channels = len(self.point_features) + 4  # + offsets to the cell centre and to the cell mean
+        self.linear = nn.Linear(in_channels, out_channels, bias=False)
+        self.norm = nn.BatchNorm1d(out_channels)
+
+    def render(
+        self, points: Tensor, batch_index: Tensor, structure: SparseGrid, point_to_cell: Tensor
+    ) -> Tensor:
+        keep = point_to_cell >= 0
+        cell = point_to_cell[keep]
+        points = points[keep]
+        xy = points[:, [self.x_column, self.y_column]]
+        count = torch.zeros(structure.num_sites, device=points.device, dtype=points.dtype)
+        count.index_add_(0, cell, torch.ones_like(cell, dtype=points.dtype))
+        mean = torch.zeros((structure.num_sites, 2), device=points.device, dtype=points.dtype)
+        mean.index_add_(0, cell, xy)
+        mean = mean / count.clamp_min(1)[:, None]
+        centres = self.grid.cell_centres(structure.coords[:, 1:], structure.stride, dtype=points.dtype)
+        decorated = torch.cat([points, xy - centres[cell], xy - mean[cell]], dim=1)
+        hidden = self.linear(decorated)
+        if hidden.shape[0] > 0:  # BatchNorm1d rejects an empty batch
+            hidden = self.norm(hidden)
+        hidden = torch.relu(hidden)
+        out = hidden.new_zeros((structure.num_sites, self.out_channels))
+        index = cell[:, None].expand(-1, self.out_channels)
+        return out.scatter_reduce(0, index, hidden, reduce="amax", include_self=False)
+
+
+class SKPBEV(Renderer):
+    """Sparse KPBEV: KPConv from each occupied cell's centre over the raw points within ``radius``."""
+
+    def __init__(
+        self,
+        point_features: Sequence[str],
+        grid: BEVGrid,
+        out_channels: int = 32,
+        radius: float = 1.5,
+        num_kernel_points: int = 15,
+        sigma: float | None = None,
+        max_neighbors: int = 32,
+    ) -> None:
+        super().__init__(point_features, grid, out_channels)
+        self.feature_columns = [i for i, n in enumerate(self.point_features) if n not in ("x", "y")]
+        self.kpconv = KPConv(
+            len(self.feature_columns) + 1, out_channels, radius, num_kernel_points, sigma, max_neighbors
+        )
+        self.norm = nn.BatchNorm1d(out_channels)
+
+    def render(
+        self, points: Tensor, batch_index: Tensor, structure: SparseGrid, point_to_cell: Tensor
+    ) -> Tensor:
+        keep = point_to_cell >= 0
+        points, batch_index = points[keep], batch_index[keep]
+        support_xy = points[:, [self.x_column, self.y_column]]
+        support_features = torch.cat([points[:, self.feature_columns], torch.ones_like(points[:, :1])], dim=1)
+        query_xy = self.grid.cell_centres(structure.coords[:, 1:], structure.stride, dtype=points.dtype)
+        out = self.kpconv(query_xy, structure.coords[:, 0], support_xy, batch_index, support_features)
+        if out.shape[0] > 0:
+            out = self.norm(out)
+        return torch.relu(out)
+
+
+class MultiGridRenderer(nn.Module):
+    """Multi-grid rendering: f_S = sum_k BN_k(f_S,k) over a list of renderers on the same S (SKPP)."""
+
+    def __init__(
+        self, renderers: Sequence[Renderer] | Mapping[str, Renderer], out_channels: int | None = None
+    ) -> None:
+        super().__init__()
+        renderers = list(renderers.values()) if isinstance(renderers, Mapping) else list(renderers)
+        if not renderers:
+            raise ValueError("MultiGridRenderer needs at least one renderer")
+        channels = {r.out_channels for r in renderers} | (
+            {out_channels} if out_channels is not None else set()
+        )
+        if len(channels) != 1:
+            raise ValueError(
+                f"MultiGridRenderer: renderers must agree on out_channels, got {sorted(channels)}"
+            )
+        self.renderers = nn.ModuleList(renderers)
+        self.out_channels = channels.pop()
+        self.norms = nn.ModuleList(nn.BatchNorm1d(self.out_channels) for _ in renderers)
+        self.point_features = renderers[0].point_features
+
+    def forward(self, points: Tensor, batch_index: Tensor, batch_size: int) -> SparseGrid:
+        first = self.renderers[0]
+        structure, point_to_cell = first.structure(points, batch_index, batch_size)
+        total = None
+        for renderer, norm in zip(self.renderers, self.norms, strict=True):
+            features = renderer.render(points, batch_index, structure, point_to_cell)
+            if features.shape[0] > 0:
+                features = norm(features)
+            total = features if total is None else total + features
+        return structure.replace_features(total)

@@ -1,0 +1,123 @@
+"""The six paper variants, built from the Hydra configs: shapes, losses, gradients, learning."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+
+from radet.data.collate import collate_samples
+from radet.data.dataset import NuScenesRadarDataset
+from radet.data.index import CLASS_NAMES
+from radet.paths import config_dir
+
+VARIANTS = ("spp_sscn", "skpbev_sscn", "skpp_sscn", "spp_dpvcn", "skpbev_dpvcn", "skpp_dpvcn")
+TINY = [
+    "model.backbone.channels=[16,24,32]",
+    "model.backbone.fpn_channels=24",
+    "model.head.hidden_channels=16",
+]
+
+
+def build(variant: str, overrides: list[str] = TINY):
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(
+            config_name="train", overrides=[f"model={variant}", "paths.data_dir=/nonexistent", *overrides]
+        )
+    return instantiate(cfg.model)
+
+
+@pytest.fixture(scope="module")
+def batch(synthetic_root: Path):
+    dataset = NuScenesRadarDataset(synthetic_root, "v1.0-mini", "mini_val")
+    empty = NuScenesRadarDataset(synthetic_root, "v1.0-mini", "mini_val", point_range=(500, 500, 501, 501))[0]
+    return collate_samples([dataset[3], empty, dataset[6]])
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_variant_forward_loss_gradients_and_decoding(variant: str, batch) -> None:
+    torch.manual_seed(0)
+    model = build(variant)
+    assert model.name == variant
+    outputs = model(batch.points, batch.batch_index, batch.batch_size)
+    assert set(outputs) == {"coarse", "fine"}
+    for name, out in outputs.items():
+        stride = {"coarse": 4, "fine": 2}[name]
+        classes = 6 if name == "coarse" else 4
+        assert out.grid.stride == stride
+        assert out.heatmap.shape == (out.grid.num_sites, classes) and out.regression.shape == (
+            out.grid.num_sites,
+            10,
+        )
+        assert not (out.grid.coords[:, 0] == 1).any()  # the empty sample has no active site
+    losses = model.loss(outputs, batch.gt_boxes, batch.gt_labels, batch.gt_mask)
+    assert torch.isfinite(losses["loss"]) and losses["num_positives"] > 0
+    losses["loss"].backward()
+    missing = [n for n, p in model.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    assert not missing, missing
+    model.eval()
+    with torch.no_grad():
+        detections = model.decode(model(batch.points, batch.batch_index, batch.batch_size), batch.batch_size)
+    assert len(detections) == 3 and len(detections[1].boxes) == 0
+    for d in detections:
+        assert d.boxes.shape == (len(d.scores), 9) and ((d.labels >= 0) & (d.labels < len(CLASS_NAMES))).all()
+        assert (d.scores[:-1] >= d.scores[1:]).all()
+
+
+def test_renderer_and_backbone_overrides_compose() -> None:
+    model = build("spp_sscn", [*TINY, "model/renderer=skpp", "model/backbone=dpvcn"])
+    assert type(model.renderer).__name__ == "MultiGridRenderer"
+    assert type(model.backbone.blocks[0]).__name__ == "DPVCBlock"
+
+
+@pytest.mark.parametrize(
+    "variant",
+    ["spp_sscn", pytest.param("skpp_dpvcn", marks=pytest.mark.slow)],  # DPVCN: ~2 min on 2 cores
+)
+def test_tiny_model_overfits_a_few_samples(variant: str, synthetic_root: Path) -> None:
+    torch.manual_seed(0)
+    dataset = NuScenesRadarDataset(synthetic_root, "v1.0-mini", "mini_val", nsweeps=7)
+    batch = collate_samples([dataset[i] for i in (4, 6)])
+    tiny = [
+        "model.backbone.channels=[16,24,32]",
+        "model.backbone.fpn_channels=24",
+        "model.head.hidden_channels=24",
+    ]
+    if "dpvcn" in variant:
+        tiny.append("model.backbone.block_options.max_neighbors=8")
+    model = build(variant, tiny)
+    optimiser = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(120):
+        out = model(batch.points, batch.batch_index, batch.batch_size)
+        loss = model.loss(out, batch.gt_boxes, batch.gt_labels, batch.gt_mask)["loss"]
+        optimiser.zero_grad()
+        loss.backward()
+        optimiser.step()
+        losses.append(loss.item())
+    assert np.mean(losses[-10:]) < 0.3 * np.mean(losses[:10])
+    model.eval()
+    with torch.no_grad():
+        detections = model.decode(model(batch.points, batch.batch_index, batch.batch_size), batch.batch_size)
+    car = CLASS_NAMES.index("car")
+    matched = total = 0
+    for b, found in enumerate(detections):
+        truth = batch.gt_boxes[b][batch.gt_mask[b] & (batch.gt_labels[b] == car)]
+        # the cars the head can learn: those with a nearby radar return (see radet.modules.targets)
+        near = torch.cdist(truth[:, :2], batch.points[batch.batch_index == b, :2]).min(1).values < 2.0
+        truth = truth[near]
+        cars = found.boxes[(found.labels == car) & (found.scores > 0.3)]
+        if len(truth) == 0:
+            continue
+        distance = (
+            torch.cdist(truth[:, :2], cars[:, :2]).min(1).values
+            if len(cars)
+            else torch.full((len(truth),), 99.0)
+        )
+        matched += int((distance < 1.0).sum())
+        total += len(truth)
+    assert total > 5 and matched / total > 0.7
