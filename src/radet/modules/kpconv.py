@@ -141,14 +141,24 @@ class KPConv(nn.Module):
         h = dist.div_(-self.sigma).add_(1.0).clamp_min_(0.0)
         return h.mul_((neighbors < n_s)[..., None])
 
-    def aggregate(self, support_features: Tensor, neighbors: Tensor, influence: Tensor) -> Tensor:
-        """[Q, C_out] = sum_n sum_k h[q, n, k] W_k^T f[neighbors[q, n]]."""
+    def aggregate(
+        self,
+        support_features: Tensor,
+        neighbors: Tensor,
+        influence: Tensor,
+        kernel_index: Tensor | None = None,
+    ) -> Tensor:
+        """[Q, C_out] = sum_n sum_k h[q, n, k] W_k^T f[neighbors[q, n]].
+
+        ``kernel_index`` [K'] (optional): the kernel points that ``influence`` [Q, N, K'] holds (the
+        others have no influence anywhere, so their terms are zero).
+        """
         padded = torch.cat([support_features, support_features.new_zeros((1, self.in_channels))])  # shadow
         gathered = padded[neighbors]  # [Q, N, C_in]
-        weighted = influence.transpose(1, 2) @ gathered  # [Q, K, C_in]
-        return weighted.reshape(-1, self.num_kernel_points * self.in_channels) @ self.weight.reshape(
-            -1, self.out_channels
-        )
+        weighted = influence.transpose(1, 2) @ gathered  # [Q, K', C_in]
+        weight = self.weight if kernel_index is None else self.weight.index_select(0, kernel_index)
+        flat = weighted.reshape(-1, weight.shape[0] * self.in_channels)
+        return flat @ weight.reshape(-1, self.out_channels)
 
     def forward(
         self,
@@ -211,11 +221,19 @@ class SparseKPConv(KPConv):
             dtype,
         )
 
-        def build() -> tuple[Tensor, Tensor]:
+        def build() -> tuple[Tensor, Tensor, Tensor | None]:
             xy = geometry.cell_centres(grid.coords[:, 1:], grid.stride, dtype=dtype)
             batch = grid.coords[:, 0]
             nbr = self.neighbors(xy, batch, xy, batch)
-            return nbr, self.influence(xy, xy, nbr)
+            h = self.influence(xy, xy, nbr)
+            if nbr.shape[0] == 0:
+                return nbr, h, None
+            # Drop what only adds zeros: neighbour columns that are shadow in every row (rows are
+            # padded at the end) and kernel points without influence (at strides whose cells are
+            # farther apart than the radius only the centre point remains).
+            columns = max(int((nbr < nbr.shape[0]).sum(1).max()), 1)
+            kernel_index = (h > 0).flatten(0, 1).any(0).nonzero().squeeze(1)
+            return nbr[:, :columns].contiguous(), h[:, :columns, kernel_index].contiguous(), kernel_index
 
-        neighbors, h = grid.cache.get(grid.coords, key, build)
-        return grid.replace_features(self.aggregate(grid.features, neighbors, h))
+        neighbors, h, kernel_index = grid.cache.get(grid.coords, key, build)
+        return grid.replace_features(self.aggregate(grid.features, neighbors, h, kernel_index))

@@ -94,11 +94,17 @@ def radius_neighbors(
     keep = (d2 <= radius * radius).nonzero().squeeze(1)
     cand_s, cand_q, d2 = cand_s.index_select(0, keep), cand_q.index_select(0, keep), d2.index_select(0, keep)
 
-    # Order by (query, distance, support index): sort by the unique pair key q * S + s, then stable
-    # sorts by distance and by query (least significant key first).
-    order = torch.argsort(cand_q * n_s + cand_s)
-    order = order.index_select(0, torch.argsort(d2.index_select(0, order), stable=True))
-    order = order.index_select(0, torch.argsort(cand_q.index_select(0, order), stable=True))
+    # Order by (query, distance, support index).
+    s_bits, q_bits = n_s.bit_length(), max(n_q - 1, 1).bit_length()
+    if d2.dtype == torch.float32 and q_bits + 31 + s_bits <= 63:
+        # One sort of the unique int64 key (q, d2, s): the bits of a float32 >= 0 order like its value.
+        bits = d2.contiguous().view(torch.int32).long()
+        order = torch.argsort((cand_q << (31 + s_bits)) | (bits << s_bits) | cand_s)
+    else:
+        # Sort by the unique pair key q * S + s, then stable sorts by distance and by query.
+        order = torch.argsort(cand_q * n_s + cand_s)
+        order = order.index_select(0, torch.argsort(d2.index_select(0, order), stable=True))
+        order = order.index_select(0, torch.argsort(cand_q.index_select(0, order), stable=True))
     cand_s, cand_q = cand_s.index_select(0, order), cand_q.index_select(0, order)
     per_query = torch.bincount(cand_q, minlength=n_q)
     first_of_query = (torch.cumsum(per_query, 0) - per_query).index_select(0, cand_q)

@@ -1,0 +1,97 @@
+"""``python -m radet.bench model`` on a tiny generated set: a full table and finite ratios."""
+
+from __future__ import annotations
+
+import math
+import re
+import tempfile
+from pathlib import Path
+
+import pytest
+
+from radet.bench.model import PAPER_FPS, RATIOS, choose_samples, main
+from radet.data.synthetic import generate
+
+NUMBER = r"[-+]?(?:\d[\d,]*\.?\d*(?:e[-+]?\d+)?|inf|nan)"
+
+
+@pytest.fixture(scope="module")
+def tiny_root(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return generate(tmp_path_factory.mktemp("bench_model") / "nuscenes", seed=0, scenes=2, duration=2.0)
+
+
+def _numbers(text: str) -> list[float]:
+    return [float(v.replace(",", "")) for v in re.findall(NUMBER, text)]
+
+
+def test_report_rows_and_ratio(tiny_root: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--root", str(tiny_root), "--samples", "1", "--repeats", "1", "--warmup", "1"]
+    argv += ["--threads", "1", "--variants", "spp_sscn", "skpp_sscn", "--profile", "all"]
+    # A higher score threshold leaves random weights fewer NMS candidates: a faster test.
+    assert main([*argv, "--overrides", "model.head.score_threshold=0.3"]) == 0
+    report = capsys.readouterr().out
+    assert re.search(r"^device: CPU; host CPU .+ torch threads 1; torch ", report, re.MULTILINE), report
+    for variant in ("spp_sscn", "skpp_sscn"):
+        row = re.search(rf"^{variant}\s+(.+)$", report, re.MULTILINE)
+        assert row, f"no row for {variant} in:\n{report}"
+        values = _numbers(row.group(1))
+        # params, wMiB, points, cells, latency, best, FPS, paper, fwd, render, backb, head, decode, dets,
+        # cand, peak MiB
+        assert len(values) == 16, row.group(0)
+        assert all(math.isfinite(v) for v in values), row.group(0)
+        params, weight_mib, points, cells, latency, _, fps, paper, fwd = values[:9]
+        assert params > 1e6 and weight_mib == pytest.approx(params * 4 / 2**20, abs=0.06)
+        assert points > 0 and 0 < cells <= points and latency > 0
+        assert fps == pytest.approx(1e3 / latency, rel=0.01) and paper == PAPER_FPS[variant]
+        # one frame, one repeat: latency = fwd + decode, fwd = render + backbone + head (up to rounding)
+        render, backbone, head, decode = values[9:13]
+        assert latency == pytest.approx(fwd + decode, abs=0.02)
+        assert fwd == pytest.approx(render + backbone + head, abs=0.03)
+        assert values[15] > 0  # peak memory
+    ratio = re.search(
+        rf"^ratio SKPP/SPP \(SSCN\) = skpp_sscn / spp_sscn: ({NUMBER}) \(fwd ({NUMBER})\); "
+        rf"paper ({NUMBER}); target <= 1\.10: (MET|NOT MET)$",
+        report,
+        re.MULTILINE,
+    )
+    assert ratio, report
+    value, forward, paper = (float(ratio.group(i)) for i in (1, 2, 3))
+    assert math.isfinite(value) and value > 0 and math.isfinite(forward) and forward > 0
+    assert paper == pytest.approx(61.92 / 57.97, abs=1e-3)
+    assert (ratio.group(4) == "MET") == (value <= 1.10)
+    assert "ratio DPVCN/SSCN (SPP): n/a" in report
+    assert re.search(rf"^module profile of skpp_sscn .*\n  renderer\s+({NUMBER}) ms", report, re.MULTILINE)
+    assert "WARNING" not in report
+    assert re.search(rf"^  total\s+({NUMBER}) ms", report, re.MULTILINE)
+
+
+def test_generated_dataset_is_removed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    argv = [
+        "--samples",
+        "1",
+        "--repeats",
+        "1",
+        "--warmup",
+        "0",
+        "--variants",
+        "spp_sscn",
+        "--profile",
+        "none",
+    ]
+    assert main([*argv, "--generate-duration", "2"]) == 0
+    report = capsys.readouterr().out
+    assert "generated a synthetic dataset (2 scenes x 2 s)" in report and re.search(
+        r"^spp_sscn ", report, re.M
+    )
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_paper_ratios_and_sample_choice() -> None:
+    papers = {spec.label: spec.paper() for spec in RATIOS}
+    assert papers["SKPP/SPP (SSCN)"] == pytest.approx(1.068, abs=1e-3)
+    assert papers["DPVCN/SSCN (SPP)"] == pytest.approx(61.92 / 31.98, abs=1e-3)
+    assert choose_samples(40, 1) == [0] and choose_samples(40, 3) == [0, 20, 39]
+    assert choose_samples(5, 0) == list(range(5)) and choose_samples(5, 9) == list(range(5))
