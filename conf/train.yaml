@@ -3,14 +3,24 @@
 defaults:
   - _self_
   - paths: default
+  - trainer: default
   - data: synthetic
   - model: skpp_dpvcn
-  - trainer: default
+  - callbacks: default
+  - logger: tensorboard
   - hydra: default
   - optional experiment: null
 
 task_name: train
 seed: 0
+# Resume: a checkpoint path (e.g. .../checkpoints/last.ckpt); the step count continues.
+ckpt_path: null
+# Test the best checkpoint on the test split (the val split unless data.test_split is set) after fit.
+test: true
+# The metric a sweeper optimises (returned by radet.train.main).
+optimized_metric: val/car_AP_4.0
+# Frames of the val split timed for the FPS in metrics.json (batch 1, after 5 warm-up frames).
+fps_frames: 50
 
 # The BEV grid (paper: [-60, 60) m in x and y, 0.5 m cells), read by data, renderers, backbone and heads.
 grid:
@@ -20,3 +30,21 @@ grid:
   y_min: -60.0
   y_max: 60.0
   cell_size: 0.5
+
+# The LightningModule around the detector `model` (AdamW + one-cycle, as commonly used with CenterPoint heads).
+module:
+  _target_: radet.lit.detector.RadarDetector
+  net: ${model}
+  optimizer:
+    _target_: torch.optim.AdamW
+    _partial_: true
+    lr: 0.001
+    weight_decay: 0.01
+  scheduler:
+    _target_: torch.optim.lr_scheduler.OneCycleLR
+    _partial_: true
+    max_lr: ${module.optimizer.lr}
+    pct_start: 0.4
+    div_factor: 10.0
+  nan_policy: stop  # or skip
+  metric_ground_truth: tables  # or index (no table reading; ~1e-6 m from DetectionEval)

@@ -44,11 +44,30 @@ def _run_module(*args: str, cwd) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, cwd=cwd, timeout=120)
 
 
-def test_train_entry_point_fails_with_one_clear_line(tmp_path) -> None:
-    result = _run_module("radet.train", "model=skpp_dpvcn", cwd=tmp_path)
-    assert result.returncode != 0
-    lines = result.stderr.strip().splitlines()
-    assert len(lines) == 1 and "skpp_dpvcn" in lines[0] and "Traceback" not in result.stderr
+def test_missing_dataset_root_is_one_line_saying_what_to_do(tmp_path) -> None:
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "NUSCENES_ROOT"}
+    result = subprocess.run(
+        [sys.executable, "-m", "radet.train", "data=nuscenes"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=120,
+        env=env,
+    )
+    error = result.stderr.strip().splitlines()[-1]
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert error.startswith("error: ") and "NUSCENES_ROOT" in error and "data.root" in error
+
+
+def test_wrong_version_folder_is_one_line_naming_it(tmp_path) -> None:
+    result = _run_module(
+        "radet.train", "data=nuscenes", f"data.root={tmp_path}", "data.version=v1.0-nope", cwd=tmp_path
+    )
+    error = result.stderr.strip().splitlines()[-1]
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert error.startswith("error: ") and f"{tmp_path}/v1.0-nope" in error
 
 
 def test_unknown_model_names_the_choices(tmp_path) -> None:

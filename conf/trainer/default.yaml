@@ -1,7 +1,12 @@
-# Lightning Trainer arguments (paper: 30 epochs).
+# Lightning Trainer (paper: 30 epochs, batch 32). `trainer=cpu|gpu|ddp` specialise it.
 _target_: lightning.pytorch.Trainer
 default_root_dir: ${paths.output_dir}
 max_epochs: 30
 accelerator: auto
 devices: 1
+precision: 32
+gradient_clip_val: 10.0
+log_every_n_steps: 10
+check_val_every_n_epoch: 1
+num_sanity_val_steps: 0
 deterministic: false

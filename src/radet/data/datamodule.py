@@ -26,6 +26,7 @@ from radet.data.dataset import NuScenesRadarDataset
 from radet.data.index import load_or_build_index
 from radet.data.radar import StateFilter
 from radet.data.transforms import GlobalAugment, RCSNoise
+from radet.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -88,7 +89,7 @@ class RadarDataModule(L.LightningDataModule):
     ) -> None:
         super().__init__()
         if root is None or str(root) in ("", "???"):
-            raise ValueError(
+            raise ConfigError(
                 "data.root is not set: export NUSCENES_ROOT=/path/to/nuscenes or pass data.root=..."
             )
         self.root = Path(root)

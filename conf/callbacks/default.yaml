@@ -1,0 +1,17 @@
+defaults:
+  - bev_plot
+  - _self_
+
+model_checkpoint:
+  _target_: lightning.pytorch.callbacks.ModelCheckpoint
+  dirpath: ${paths.output_dir}/checkpoints
+  filename: epoch_{epoch:03d}
+  monitor: val/car_AP_4.0
+  mode: max
+  save_last: true
+  auto_insert_metric_name: false
+learning_rate_monitor:
+  _target_: lightning.pytorch.callbacks.LearningRateMonitor
+  logging_interval: step
+progress_bar:
+  _target_: lightning.pytorch.callbacks.RichProgressBar

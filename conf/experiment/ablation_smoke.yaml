@@ -1,0 +1,33 @@
+# @package _global_
+# Table I's ablation structure (6 variants x 2 seeds = 12 jobs) at smoke size, for a CPU:
+#   python -m radet.train -m experiment=ablation_smoke
+#   python -m radet.report logs/ablation_smoke/multiruns/<date>_<time>
+# It is experiment=smoke (tiny synthetic set, 1 epoch of a few batches, small channels) swept like
+# experiment=ablation. Its numbers are not nuScenes numbers: they check the pipeline, not the paper.
+defaults:
+  - smoke  # this group's experiment/smoke.yaml (global package), then the keys below
+  - _self_
+
+task_name: ablation_smoke
+
+hydra:
+  sweep:
+    # conf/hydra/default.yaml's folder, not via ${paths.log_dir}: the sweeper resolves it before the first job,
+    # when ${hydra:runtime.cwd} (paths.root_dir) is not available yet. Relative paths: the launch folder.
+    dir: ${oc.env:RADET_OUTPUT_DIR,logs}/${task_name}/multiruns/${now:%Y-%m-%d}_${now:%H-%M-%S}
+  sweeper:
+    params:
+      model: spp_sscn,skpbev_sscn,skpp_sscn,spp_dpvcn,skpbev_dpvcn,skpp_dpvcn
+      seed: 0,1
+  callbacks:
+    # A failed job writes failed.json (error and traceback) into its folder; the other jobs go on.
+    job_status:
+      _target_: radet.report.JobStatusCallback
+
+# Tiny limits: ~10-25 s a job on 2 CPU cores.
+trainer:
+  limit_train_batches: 2
+  limit_val_batches: 2
+  limit_test_batches: 2
+test: false
+fps_frames: 5

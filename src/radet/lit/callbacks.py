@@ -1,0 +1,130 @@
+"""Lightning callbacks of radet."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import lightning as L
+import numpy as np
+import torch
+from lightning.pytorch.loggers import TensorBoardLogger, WandbLogger
+
+from radet.data.collate import collate_samples
+from radet.data.index import CLASS_NAMES
+from radet.lit.plots import figure_to_array, plot_bev
+
+log = logging.getLogger(__name__)
+
+__all__ = ["BEVPlotCallback"]
+
+
+class BEVPlotCallback(L.Callback):
+    """Bird's-eye-view plots (:func:`radet.lit.plots.plot_bev`) of a few val samples after validation.
+
+    At the end of every ``every_n_epochs``-th validation epoch of ``fit`` (sanity checks excluded), the
+    module's :meth:`~radet.lit.detector.RadarDetector.predict_batch` runs in eval mode without gradients
+    on a fixed set of ``num_samples`` val samples (evenly spaced dataset indices, chosen once, so the same
+    scenes are compared across epochs). Each figure is
+
+    - written to ``<dirpath>/epoch_XXX_sample_YY.png`` (``dirpath`` defaults to
+      ``<trainer.default_root_dir>/plots``; ``YY`` is the position in the fixed set), and
+    - sent to the loggers that take images: :class:`~lightning.pytorch.loggers.TensorBoardLogger`
+      (``experiment.add_image``, tag ``bev/sample_YY``, step = global step) and
+      :class:`~lightning.pytorch.loggers.WandbLogger` (``log_image``). Other loggers (CSV, ...) are
+      skipped silently: they have no image channel.
+
+    Runs on global rank zero only (the other ranks return at once; the plots need no collective).
+
+    Args:
+        num_samples: how many val samples to plot.
+        every_n_epochs: plot after epochs ``n - 1, 2n - 1, ...`` (1: every epoch).
+        score_threshold: minimum score of a drawn prediction.
+        dirpath: folder of the PNGs (default ``<trainer.default_root_dir>/plots``).
+        split: the datamodule's dataset to sample (``datamodule.datasets[split]``).
+    """
+
+    def __init__(
+        self,
+        num_samples: int = 4,
+        every_n_epochs: int = 1,
+        score_threshold: float = 0.3,
+        dirpath: str | None = None,
+        split: str = "val",
+    ) -> None:
+        if num_samples < 1 or every_n_epochs < 1:
+            raise ValueError(
+                f"BEVPlotCallback: num_samples and every_n_epochs must be >= 1, got {num_samples}, "
+                f"{every_n_epochs}"
+            )
+        self.num_samples, self.every_n_epochs = num_samples, every_n_epochs
+        self.score_threshold, self.dirpath, self.split = score_threshold, dirpath, split
+        self.indices: list[int] | None = None  # chosen on first use
+
+    def _dataset(self, trainer: L.Trainer):
+        datamodule = trainer.datamodule
+        datasets = getattr(datamodule, "datasets", None) or {}
+        if self.split in datasets:
+            return datasets[self.split]
+        loaders = trainer.val_dataloaders  # a module fitted without a RadarDataModule
+        loader = loaders[0] if isinstance(loaders, list | tuple) else loaders
+        return getattr(loader, "dataset", None)
+
+    def _choose(self, size: int) -> list[int]:
+        """Evenly spaced indices over the dataset, first and last included (fewer if it is small)."""
+        return sorted({int(round(v)) for v in np.linspace(0, size - 1, min(self.num_samples, size))})
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or not trainer.is_global_zero:
+            return
+        if (trainer.current_epoch + 1) % self.every_n_epochs != 0:
+            return
+        dataset = self._dataset(trainer)
+        if dataset is None or len(dataset) == 0:
+            log.warning("BEVPlotCallback: no %s dataset to plot", self.split)
+            return
+        if self.indices is None:
+            self.indices = self._choose(len(dataset))
+        samples = [dataset[i] for i in self.indices]
+        kept = [(k, s) for k, s in enumerate(samples) if s is not None]  # None: skipped by the dataset
+        if not kept:
+            return
+        batch = collate_samples([s for _, s in kept]).to(pl_module.device)
+        was_training = pl_module.training
+        pl_module.eval()
+        try:
+            with torch.no_grad():
+                detections = pl_module.predict_batch(batch)
+        finally:
+            pl_module.train(was_training)
+
+        folder = Path(self.dirpath or Path(trainer.default_root_dir) / "plots")
+        head = getattr(getattr(pl_module, "net", None), "head", None)
+        class_names = tuple(getattr(head, "class_names", None) or CLASS_NAMES)  # what the labels index
+        epoch = trainer.current_epoch
+        for (k, sample), det in zip(kept, detections, strict=True):
+            path = folder / f"epoch_{epoch:03d}_sample_{k:02d}.png"
+            figure = plot_bev(
+                sample["points"],
+                sample["point_features"],
+                sample["gt_boxes"],
+                det.boxes,
+                det.scores,
+                det.labels,
+                sample["gt_labels"],
+                class_names,
+                path=path,
+                score_threshold=self.score_threshold,
+                title=f"epoch {epoch}, val sample {sample['index']} ({sample['sample_token']})",
+            )
+            self._send(trainer, f"bev/sample_{k:02d}", figure_to_array(figure))
+        log.info("BEVPlotCallback: %d plots of epoch %d in %s", len(kept), epoch, folder)
+
+    @staticmethod
+    def _send(trainer: L.Trainer, tag: str, image: np.ndarray) -> None:
+        """Log an RGB image [H, W, 3] to every logger that takes images; skip the others."""
+        for logger in trainer.loggers:
+            if isinstance(logger, TensorBoardLogger):
+                logger.experiment.add_image(tag, image, global_step=trainer.global_step, dataformats="HWC")
+            elif isinstance(logger, WandbLogger):
+                logger.log_image(key=tag, images=[image], step=trainer.global_step)

@@ -1,0 +1,193 @@
+"""``RadarDetector``: the LightningModule that trains and evaluates a :class:`SparseRadarDetector`.
+
+- training: the detector's losses, logged as ``train/<name>`` with the batch size; a non-finite
+  loss names the step and sample tokens and, by ``nan_policy``, stops training (``"stop"``, the
+  default: raises before the optimiser step, so no NaN weight is ever written) or skips the batch
+  (``"skip"``: the step is dropped and counted in ``train/skipped_steps``).
+- validation / test: ``val/loss`` and the official nuScenes metrics of
+  :class:`~radet.lit.metrics.NuScenesDetectionMetric` as ``val/<name>`` (``val/car_AP_4.0``,
+  ``val/car_mAP``, ``val/NDS``, ...). The ground truth comes from the datamodule's sample index
+  (``metric_ground_truth="index"``) or from the tables in float64 (``"tables"``: bit-exact with
+  ``DetectionEval``).
+- optimiser and scheduler are partials from the config (AdamW + one-cycle by default); a
+  scheduler partial gets ``total_steps`` when it accepts it (one-cycle does).
+- checkpoints carry the model variant name and its config, so loading a checkpoint of another
+  variant fails with a one-line message.
+"""
+
+from __future__ import annotations
+
+import inspect
+import logging
+from collections.abc import Callable
+from typing import Any
+
+import lightning as L
+import torch
+
+from radet.data.collate import RadarBatch
+from radet.lit.metrics import GroundTruth, NuScenesDetectionMetric
+from radet.modules.detector import SparseRadarDetector
+from radet.modules.heads import Detections
+
+log = logging.getLogger(__name__)
+
+
+class NonFiniteLossError(RuntimeError):
+    """A training loss that is NaN or infinite; the message names the step and the samples."""
+
+
+class CheckpointMismatchError(RuntimeError):
+    """A checkpoint of another model variant."""
+
+
+class RadarDetector(L.LightningModule):
+    """Lightning wrapper of a sparse radar detector.
+
+    Args:
+        net: the detector (renderer + backbone + head).
+        optimizer: partial of a torch optimiser, called with the parameters.
+        scheduler: partial of a scheduler (called with the optimiser, and ``total_steps`` if it takes
+            it), stepped every step; None for a constant learning rate.
+        nan_policy: "stop" or "skip" on a non-finite training loss.
+        metric_ground_truth: "index" or "tables" (see the module docstring).
+        model_config: the variant's config (a plain dict), stored in checkpoints.
+    """
+
+    def __init__(
+        self,
+        net: SparseRadarDetector,
+        optimizer: Callable[..., torch.optim.Optimizer],
+        scheduler: Callable[..., Any] | None = None,
+        nan_policy: str = "stop",
+        metric_ground_truth: str = "tables",
+        model_config: dict | None = None,
+    ) -> None:
+        super().__init__()
+        if nan_policy not in ("stop", "skip"):
+            raise ValueError(f"nan_policy must be 'stop' or 'skip', got {nan_policy!r}")
+        if metric_ground_truth not in ("index", "tables"):
+            raise ValueError(f"metric_ground_truth must be 'index' or 'tables', got {metric_ground_truth!r}")
+        self.net = net
+        self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
+        self.nan_policy, self.metric_ground_truth = nan_policy, metric_ground_truth
+        self.model_config = model_config or {}
+        self.skipped_steps = 0
+        self.metrics = torch.nn.ModuleDict()
+
+    # ---------------------------------------------------------------------------------------------
+    def setup(self, stage: str) -> None:
+        """Create the metric of each evaluated split from the datamodule's sample index."""
+        datamodule = self.trainer.datamodule if self.trainer is not None else None
+        if datamodule is None:
+            return
+        for split in {"fit": ("val",), "validate": ("val",), "test": ("test",)}.get(stage, ()):
+            if split in self.metrics:
+                continue
+            dataset = datamodule.datasets[split]
+            ground_truth = None
+            if self.metric_ground_truth == "tables":
+                ground_truth = GroundTruth.from_tables(dataset.root, datamodule.version, dataset.index.tokens)
+            self.metrics[split] = NuScenesDetectionMetric(dataset.index, ground_truth=ground_truth)
+
+    def forward(self, batch: RadarBatch) -> dict:
+        return self.net(batch.points, batch.batch_index, batch.batch_size)
+
+    @torch.no_grad()
+    def predict_batch(self, batch: RadarBatch) -> list[Detections]:
+        """Decoded boxes per sample (reference frame) in eval mode semantics of the current module."""
+        return self.net.decode(self(batch), batch.batch_size)
+
+    def transfer_batch_to_device(self, batch: Any, device: torch.device, dataloader_idx: int) -> Any:
+        return (
+            batch.to(device)
+            if isinstance(batch, RadarBatch)
+            else super().transfer_batch_to_device(batch, device, dataloader_idx)
+        )
+
+    # ---------------------------------------------------------------------------------------------
+    def on_train_epoch_start(self) -> None:
+        datamodule = self.trainer.datamodule
+        if datamodule is not None and hasattr(datamodule, "set_epoch"):
+            datamodule.set_epoch(self.current_epoch)  # new RCS noise every epoch, reproducibly
+
+    def training_step(self, batch: RadarBatch, batch_idx: int) -> torch.Tensor | None:
+        if batch.batch_size == 0:
+            return None  # every sample of the batch was skipped by the dataset
+        losses = self.net.loss(self(batch), batch.gt_boxes, batch.gt_labels, batch.gt_mask)
+        loss = losses["loss"]
+        if not torch.isfinite(loss):
+            message = (
+                f"non-finite training loss {loss.item()} at epoch {self.current_epoch} step "
+                f"{self.global_step} (batch {batch_idx}), samples {batch.sample_tokens}"
+            )
+            if self.nan_policy == "stop":
+                raise NonFiniteLossError(
+                    message + "; training stopped (model.nan_policy=skip to skip such steps)"
+                )
+            self.skipped_steps += 1
+            log.warning("%s; step skipped (%d so far)", message, self.skipped_steps)
+            self.log("train/skipped_steps", float(self.skipped_steps), batch_size=batch.batch_size)
+            return None
+        for name, value in losses.items():
+            self.log(f"train/{name}", value, batch_size=batch.batch_size, prog_bar=name == "loss")
+        return loss
+
+    def _evaluation_step(self, batch: RadarBatch, split: str) -> None:
+        if batch.batch_size == 0:
+            return
+        outputs = self(batch)
+        losses = self.net.loss(outputs, batch.gt_boxes, batch.gt_labels, batch.gt_mask)
+        self.log(f"{split}/loss", losses["loss"], batch_size=batch.batch_size, sync_dist=True)
+        detections = self.net.decode(outputs, batch.batch_size)
+        if split in self.metrics:
+            self.metrics[split].update(
+                batch.indices,
+                [d.boxes for d in detections],
+                [d.scores for d in detections],
+                [d.labels for d in detections],
+            )
+
+    def _evaluation_epoch_end(self, split: str) -> None:
+        if split not in self.metrics:
+            return
+        metric = self.metrics[split]
+        values = metric.compute()  # already gathered over ranks by torchmetrics
+        metric.reset()
+        finite = {f"{split}/{k}": v.float() for k, v in values.items()}
+        self.log_dict(finite, sync_dist=False, rank_zero_only=False)
+
+    def validation_step(self, batch: RadarBatch, batch_idx: int) -> None:
+        self._evaluation_step(batch, "val")
+
+    def on_validation_epoch_end(self) -> None:
+        self._evaluation_epoch_end("val")
+
+    def test_step(self, batch: RadarBatch, batch_idx: int) -> None:
+        self._evaluation_step(batch, "test")
+
+    def on_test_epoch_end(self) -> None:
+        self._evaluation_epoch_end("test")
+
+    # ---------------------------------------------------------------------------------------------
+    def configure_optimizers(self) -> Any:
+        optimizer = self.optimizer_factory(params=self.parameters())
+        if self.scheduler_factory is None:
+            return optimizer
+        factory = self.scheduler_factory
+        target = getattr(factory, "func", factory)
+        kwargs = {}
+        if "total_steps" in inspect.signature(target).parameters:
+            kwargs["total_steps"] = max(int(self.trainer.estimated_stepping_batches), 1)
+        scheduler = factory(optimizer=optimizer, **kwargs)
+        return {"optimizer": optimizer, "lr_scheduler": {"scheduler": scheduler, "interval": "step"}}
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        checkpoint["radet_model"] = {"name": self.net.name, "config": self.model_config}
+
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        stored = checkpoint.get("radet_model", {}).get("name")
+        if stored is not None and stored != self.net.name:
+            raise CheckpointMismatchError(
+                f"checkpoint holds model '{stored}' but model={self.net.name} was given: pass model={stored}"
+            )

@@ -1,0 +1,214 @@
+"""``radet.eval`` end to end: train the smoke config in-process, evaluate its checkpoint, check the devkit.
+
+Configs are composed in-process as lightning-hydra-template's tests do (``compose(...,
+return_hydra_config=True)`` + ``HydraConfig.set_config``, every ``paths.*`` pointed at tmp folders). One
+smoke checkpoint (spp_sscn, the fastest variant) serves every test of the module.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import matplotlib
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+from nuscenes import NuScenes
+from nuscenes.eval.detection.evaluate import DetectionEval
+from nuscenes.utils.splits import create_splits_scenes
+from omegaconf import DictConfig, open_dict
+
+import radet.eval
+from radet.lit.metrics import TP_ERROR_NAMES
+from radet.paths import config_dir
+from radet.train import train
+
+MODEL = "spp_sscn"
+VERSION = "v1.0-mini"
+
+
+def _compose(name: str, root: Path, output: Path, overrides: list[str]) -> DictConfig:
+    paths = [
+        f"paths.root_dir={root}",
+        f"paths.data_dir={root / 'data'}",
+        f"paths.log_dir={root / 'logs'}",
+        f"paths.output_dir={output}",
+    ]
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(config_name=name, overrides=[*overrides, *paths], return_hydra_config=True)
+    HydraConfig.instance().set_config(cfg)  # for the ${hydra:...} interpolations left in the config
+    with open_dict(cfg):
+        del cfg.hydra  # as under @hydra.main: the job's config holds no hydra node
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def workspace(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A smoke-trained spp_sscn checkpoint (2 steps; no test pass, no FPS)."""
+    root = tmp_path_factory.mktemp("eval")
+    overrides = [
+        "experiment=smoke",
+        f"model={MODEL}",
+        "logger=csv",
+        "~callbacks.progress_bar",
+        "test=false",
+        "fps_frames=0",
+        "trainer.limit_train_batches=2",
+        "trainer.limit_val_batches=1",
+    ]
+    train(_compose("train", root, root / "train", overrides))
+    checkpoint = root / "train" / "checkpoints" / "last.ckpt"
+    assert checkpoint.is_file()
+    return {"root": root, "checkpoint": checkpoint}
+
+
+def _eval_cfg(workspace: dict[str, Path], name: str, *overrides: str, smoke: bool = True) -> DictConfig:
+    base = [f"model={MODEL}", f"ckpt_path={workspace['checkpoint']}", "logger=csv", "~callbacks.progress_bar"]
+    if smoke:  # the experiment of the training run (small channels, the smoke data set)
+        base.insert(0, "experiment=smoke")
+    return _compose("eval", workspace["root"], workspace["root"] / name, [*base, *overrides])
+
+
+@pytest.fixture(scope="module")
+def evaluated(workspace: dict[str, Path]) -> tuple[dict, Path, list[str]]:
+    """Eval of the checkpoint on split=test (trainer.test; the smoke set's test split is mini_val).
+
+    The devkit's curve rendering (~25 PDF figures, 10-30 s here) is replaced by a recorder of the
+    matplotlib backend it would draw with; ``test_curves_are_rendered`` (slow) renders them for real.
+    """
+    backends: list[str] = []
+
+    def render(self, metrics, metric_data_list) -> None:
+        backends.append(matplotlib.get_backend().lower())
+
+    cfg = _eval_cfg(workspace, "eval_test", "split=test")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(DetectionEval, "render", render)
+        content = radet.eval.run(cfg)
+    return content, Path(cfg.paths.output_dir), backends
+
+
+def _equal(a: float | None, b: float | None, tolerance: float = 0.0) -> bool:
+    """Equal within ``tolerance`` (absolute and relative); None (JSON null) and NaN are the same."""
+    a = math.nan if a is None else a
+    b = math.nan if b is None else b
+    return (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=tolerance, abs_tol=tolerance)
+
+
+def _devkit_names(summary: dict, prefix: str) -> dict[str, float]:
+    """The devkit's metrics_summary.json under the names of training (the mapping re-derived here)."""
+    out = {f"{prefix}mAP": summary["mean_ap"], f"{prefix}NDS": summary["nd_score"]}
+    for name, aps in summary["label_aps"].items():
+        out.update({f"{prefix}{name}_AP_{th}": ap for th, ap in aps.items()})  # JSON keys "0.5" ... "4.0"
+        out[f"{prefix}{name}_mAP"] = summary["mean_dist_aps"][name]
+        for tp, short in TP_ERROR_NAMES.items():
+            out[f"{prefix}{name}_{short}"] = summary["label_tp_errors"][name][tp]
+        out[f"{prefix}{name}_AOE_deg"] = math.degrees(summary["label_tp_errors"][name]["orient_err"])
+    for tp, short in TP_ERROR_NAMES.items():
+        out[f"{prefix}m{short}"] = summary["tp_errors"][tp]
+    out[f"{prefix}mAOE_deg"] = math.degrees(summary["tp_errors"]["orient_err"])
+    return out
+
+
+def test_eval_exports_the_whole_split_and_the_devkit_numbers(evaluated, workspace) -> None:
+    content, run_dir, backends = evaluated
+    assert backends == ["agg"]  # curves requested, drawn without a display
+    # The split's samples from the devkit itself (scenes of the official split).
+    nusc = NuScenes(VERSION, str(workspace["root"] / "data" / "synthetic-smoke"), verbose=False)
+    scenes = set(create_splits_scenes()[content["eval_set"]])
+    expected = {s["token"] for s in nusc.sample if nusc.get("scene", s["scene_token"])["name"] in scenes}
+    results = json.loads((run_dir / "results_nusc.json").read_text())["results"]
+    assert set(results) == expected and content["samples"] == content["samples_predicted"] == len(expected)
+    assert sum(map(len, results.values())) == content["boxes"] > 0
+    for name in ("metrics_summary.json", "metrics_details.json", "devkit_summary.txt"):
+        assert (run_dir / name).is_file(), name
+
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    summary = json.loads((run_dir / "metrics_summary.json").read_text())
+    devkit = _devkit_names(summary, "test/")
+    assert metrics["model"] == MODEL and metrics["split"] == "test" and metrics["eval_set"] == "mini_val"
+    assert set(devkit) <= set(metrics["test"]) and "test/car_AP_4.0" in devkit
+    bad = {k: (metrics["test"][k], v) for k, v in devkit.items() if not _equal(metrics["test"][k], v, 1e-12)}
+    assert not bad
+
+
+def test_module_metric_of_the_same_pass_equals_detection_eval(evaluated) -> None:
+    content, run_dir, _ = evaluated
+    devkit = _devkit_names(json.loads((run_dir / "metrics_summary.json").read_text()), "test/")
+    # float64 values of the module's NuScenesDetectionMetric (what it logs) in the pass that was exported.
+    module = content["module_metric"]
+    assert set(devkit) == set(module)
+    bad = {k: (module[k], v) for k, v in devkit.items() if not _equal(module[k], v, 1e-6)}
+    assert not bad
+    assert 0.0 < devkit["test/NDS"] < 1.0  # not a degenerate all-zero comparison
+    # What the module logged to the CSV logger during trainer.test (float32): the same numbers.
+    rows = list(csv.DictReader(next((run_dir / "csv").rglob("metrics.csv")).open()))
+    logged = {k: float(v) for row in rows for k, v in row.items() if k.startswith("test/") and v != ""}
+    assert {k: logged[k] for k in devkit} and all(_equal(logged[k], v, 1e-6) for k, v in devkit.items())
+
+
+def test_eval_on_the_val_split_validates(workspace) -> None:
+    cfg = _eval_cfg(workspace, "eval_val", "split=val", "render_curves=false")  # curves: tested above
+    content = radet.eval.run(cfg)
+    assert content["split"] == "val" and "val/car_AP_4.0" in content["val"]
+    assert (
+        content["samples"] == content["samples_predicted"] and content["module_metric_max_difference"] < 1e-6
+    )
+
+
+@pytest.mark.parametrize(
+    ("case", "expected"),
+    [
+        ("missing_file", "checkpoint not found: {missing}"),
+        (
+            "other_variant",
+            "checkpoint holds model 'spp_sscn' but model=skpp_sscn was given: pass model=spp_sscn",
+        ),
+        ("other_channels", "does not fit model=spp_sscn as configured"),
+        ("not_a_checkpoint", "cannot read checkpoint {missing}"),
+    ],
+)
+def test_bad_checkpoints_end_in_one_line(workspace, tmp_path, case: str, expected: str) -> None:
+    missing = tmp_path / "nope.ckpt"
+    if case == "missing_file":
+        cfg = _eval_cfg(workspace, "eval_bad", f"ckpt_path={missing}")
+    elif case == "not_a_checkpoint":
+        missing.write_bytes(b"not a checkpoint\n" * 10)
+        cfg = _eval_cfg(workspace, "eval_bad", f"ckpt_path={missing}")
+    elif case == "other_variant":
+        cfg = _eval_cfg(workspace, "eval_bad", "model=skpp_sscn")
+    else:  # same variant, paper-size channels: the weights do not fit
+        cfg = _eval_cfg(workspace, "eval_bad", smoke=False)
+    with pytest.raises(SystemExit) as error:
+        radet.eval.run(cfg)
+    message = str(error.value.code)
+    assert message.startswith("error: ") and "\n" not in message
+    assert expected.format(missing=missing) in message
+    if case == "other_channels":
+        assert "experiment=" in message and "[16, " in message  # names a smoke-sized tensor shape
+
+
+def test_hydra_main_composes_eval_yaml_and_fails_in_one_line(tmp_path, monkeypatch) -> None:
+    path = tmp_path / "nope" / "last.ckpt"
+    monkeypatch.setenv("RADET_OUTPUT_DIR", str(tmp_path / "logs"))
+    monkeypatch.setenv("RADET_DATA_DIR", str(tmp_path / "data"))
+    monkeypatch.setattr(sys, "argv", ["radet.eval", f"ckpt_path={path}", "model=spp_sscn", "logger=csv"])
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as error:
+        radet.eval.main()
+    assert error.value.code == f"error: checkpoint not found: {path}"
+    (run_dir,) = (tmp_path / "logs" / "eval" / "runs").iterdir()  # task_name: eval
+    assert (run_dir / ".hydra" / "config.yaml").is_file()
+
+
+@pytest.mark.slow
+def test_curves_are_rendered(workspace) -> None:
+    cfg = _eval_cfg(workspace, "eval_curves", "split=val")
+    radet.eval.run(cfg)
+    plots = Path(cfg.paths.output_dir) / "plots"
+    for name in ("summary.pdf", "car_pr.pdf", "car_tp.pdf", "dist_pr_4.0.pdf"):
+        assert (plots / name).read_bytes()[:5] == b"%PDF-", name

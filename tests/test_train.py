@@ -1,0 +1,155 @@
+"""End-to-end training through the Hydra config (compose in-process, as lightning-hydra-template's tests)."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, open_dict
+
+from radet.lit.detector import NonFiniteLossError
+from radet.paths import config_dir
+from radet.train import train
+
+VARIANTS = ("spp_sscn", "skpbev_sscn", "skpp_sscn", "spp_dpvcn", "skpbev_dpvcn", "skpp_dpvcn")
+
+
+def compose_train(tmp: Path, overrides: list[str], data_dir: Path | None = None) -> DictConfig:
+    """The train config as `python -m radet.train` would build it, writing into ``tmp``."""
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        cfg = compose(
+            config_name="train",
+            return_hydra_config=True,
+            overrides=[
+                f"paths.data_dir={data_dir or tmp / 'data'}",
+                f"hydra.run.dir={tmp / 'run'}",
+                "callbacks=none",
+                "logger=csv",
+                *overrides,
+            ],
+        )
+    HydraConfig.instance().set_config(cfg)
+    with open_dict(cfg):
+        cfg.paths.output_dir = str(tmp / "run")
+        del cfg.hydra
+    Path(cfg.paths.output_dir).mkdir(parents=True, exist_ok=True)
+    return cfg
+
+
+@pytest.fixture(scope="module")
+def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One data folder for the module: the smoke dataset is generated once."""
+    return tmp_path_factory.mktemp("data")
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_smoke_run_of_every_variant_writes_metrics(variant: str, tmp_path: Path, data_dir: Path) -> None:
+    cfg = compose_train(
+        tmp_path,
+        [
+            "experiment=smoke",
+            f"model={variant}",
+            "trainer.limit_train_batches=1",
+            "trainer.limit_val_batches=1",
+            "trainer.limit_test_batches=1",
+            "fps_frames=2",
+        ],
+        data_dir,
+    )
+    content = train(cfg)
+    written = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert written["model"] == variant and written["global_step"] == 1
+    assert "val/car_AP_4.0" in written["val"] and "test/car_mAP" in written["test"]
+    assert written["fps"]["fps"] > 0 and written["parameters"] == content["parameters"] > 0
+
+
+def test_resume_from_last_checkpoint_continues_the_step_count(
+    tmp_path: Path, data_dir: Path, monkeypatch
+) -> None:
+    from radet.lit.detector import RadarDetector
+
+    common = [
+        "experiment=smoke",
+        "model=spp_sscn",
+        "test=false",
+        "fps_frames=0",
+        "trainer.limit_val_batches=1",
+        "trainer.max_epochs=2",
+        "+callbacks.checkpoint._target_=lightning.pytorch.callbacks.ModelCheckpoint",
+        f"+callbacks.checkpoint.dirpath={tmp_path / 'ckpt'}",
+        "+callbacks.checkpoint.save_last=true",
+    ]
+    with monkeypatch.context() as patch:  # the first run is interrupted after its first epoch
+        patch.setattr(
+            RadarDetector,
+            "on_train_epoch_end",
+            lambda self: setattr(self.trainer, "should_stop", True),
+            raising=False,
+        )
+        first = train(compose_train(tmp_path / "a", common, data_dir))
+    assert first["global_step"] == 3 and first["epochs"] == 1
+    last = tmp_path / "ckpt" / "last.ckpt"
+    resumed = train(compose_train(tmp_path / "b", [*common, f"ckpt_path={last}"], data_dir))
+    assert resumed["global_step"] == 6 and resumed["epochs"] == 2
+
+
+def test_same_seed_same_metrics(tmp_path: Path, data_dir: Path) -> None:
+    common = ["experiment=smoke", "model=skpp_sscn", "test=false", "fps_frames=0", "seed=3"]
+    a = train(compose_train(tmp_path / "a", common, data_dir))
+    b = train(compose_train(tmp_path / "b", common, data_dir))
+    assert a["val"].keys() == b["val"].keys() and a["val"]["val/loss"] > 0
+    for name, value in a["val"].items():  # equal, NaN included (classes without true positives)
+        assert value == b["val"][name] or (math.isnan(value) and math.isnan(b["val"][name])), name
+
+
+def test_nan_loss_stops_with_the_sample_tokens_or_is_skipped(
+    tmp_path: Path, data_dir: Path, monkeypatch
+) -> None:
+    from radet.modules.heads import SparseCenterHead
+
+    original = SparseCenterHead.loss
+
+    def poisoned(self, *args, **kwargs):
+        losses = original(self, *args, **kwargs)
+        losses["loss"] = losses["loss"] * torch.tensor(float("nan"))
+        return losses
+
+    monkeypatch.setattr(SparseCenterHead, "loss", poisoned)
+    common = ["experiment=smoke", "model=spp_sscn", "test=false", "fps_frames=0"]
+    with pytest.raises(NonFiniteLossError, match=r"samples \['[0-9a-f]{32}'"):
+        train(compose_train(tmp_path / "a", common, data_dir))
+    skip = [
+        *common,
+        "module.nan_policy=skip",
+        "+callbacks.checkpoint._target_=lightning.pytorch.callbacks.ModelCheckpoint",
+        f"+callbacks.checkpoint.dirpath={tmp_path / 'ckpt'}",
+        "+callbacks.checkpoint.save_last=true",
+    ]
+    train(compose_train(tmp_path / "b", skip, data_dir))
+    state = torch.load(tmp_path / "ckpt" / "last.ckpt", weights_only=False)["state_dict"]
+    assert all(torch.isfinite(v).all() for v in state.values() if v.is_floating_point())  # no NaN weights
+    log = next((tmp_path / "b" / "run").rglob("metrics.csv")).read_text().splitlines()
+    column = log[0].split(",").index("train/skipped_steps")
+    assert max(float(row.split(",")[column]) for row in log[1:] if row.split(",")[column]) == 3.0
+
+
+def test_training_learns_on_the_synthetic_set(tmp_path: Path, data_dir: Path) -> None:
+    """A short run beats the same run with a zero learning rate (the untrained model) on car AP@4.0."""
+    common = [
+        "experiment=smoke",
+        "model=spp_sscn",
+        "test=false",
+        "fps_frames=0",
+        "trainer.limit_val_batches=null",
+        "trainer.limit_train_batches=null",
+        "trainer.max_epochs=10",
+    ]
+    untrained = train(compose_train(tmp_path / "a", [*common, "module.optimizer.lr=0.0"], data_dir))
+    trained = train(compose_train(tmp_path / "b", [*common, "module.optimizer.lr=0.003"], data_dir))
+    before, after = untrained["val"]["val/car_AP_4.0"], trained["val"]["val/car_AP_4.0"]
+    assert after > before + 0.1, (before, after)
