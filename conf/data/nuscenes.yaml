@@ -18,3 +18,4 @@ data:
 
 trainer:
   max_epochs: 30
+fps_frames: 50

@@ -31,4 +31,6 @@ data:
     duration: 20.0
 
 trainer:
-  max_epochs: 4
+  max_epochs: 3
+# Timed frames for the FPS in metrics.json (each ~0.6 s for SKPP-DPVCN on a 2-core CPU).
+fps_frames: 20

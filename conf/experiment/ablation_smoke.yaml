@@ -24,10 +24,7 @@ hydra:
     job_status:
       _target_: radet.report.JobStatusCallback
 
-# Tiny limits: ~10-25 s a job on 2 CPU cores.
-trainer:
-  limit_train_batches: 2
-  limit_val_batches: 2
-  limit_test_batches: 2
+# smoke's limits (1 epoch of 3 training and 2 val batches); no test pass (the synthetic test split is the
+# val split); FPS over 5 frames. ~6-10 s a job on 2 CPU cores with OMP_NUM_THREADS=1.
 test: false
 fps_frames: 5

@@ -6,7 +6,8 @@ of a multirun) receives the checkpoints, the logger files and ``metrics.json`` (
 metrics, parameter count, FPS on the val split). ``main`` returns ``cfg.optimized_metric`` for sweepers.
 
 User errors (missing dataset root, wrong version folder, bad radar file, checkpoint of another
-model, NaN loss) end the run with one line on stderr; ``RADET_TRACEBACK=1`` shows the traceback.
+model, NaN loss) end the run with one line on stderr; ``RADET_TRACEBACK=1`` shows the traceback. In a
+multirun they fail that job only (Hydra runs the other jobs, then exits with status 1).
 """
 
 from __future__ import annotations
@@ -21,7 +22,9 @@ from typing import Any
 import hydra
 import lightning as L
 import torch
+from hydra.core.hydra_config import HydraConfig
 from hydra.errors import InstantiationException
+from hydra.types import RunMode
 from omegaconf import DictConfig, OmegaConf
 
 from radet.data.dataset import EmptySampleError
@@ -116,13 +119,20 @@ def _user_error(error: BaseException) -> BaseException | None:
     return error if isinstance(error, USER_ERRORS) else None
 
 
+def _in_multirun() -> bool:
+    """Whether this run is a job of a multirun (``-m``): there an error must fail the job, not the sweep."""
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
 @hydra.main(config_path=str(config_dir()), config_name="train", version_base="1.3")
 def main(cfg: DictConfig) -> float | None:
     try:
         content = train(cfg)
     except Exception as error:  # noqa: BLE001 - only user errors are shortened, the rest re-raised
         cause = _user_error(error)
-        if cause is None or os.environ.get("RADET_TRACEBACK"):
+        # SystemExit is no Exception to Hydra's job runner: it would end the whole multirun. There, raise,
+        # so that Hydra marks only this job failed and runs the others (JobStatusCallback records it).
+        if cause is None or os.environ.get("RADET_TRACEBACK") or _in_multirun():
             raise
         sys.exit(f"error: {cause}")  # one line, no traceback: SystemExit passes through Hydra
     metric = cfg.get("optimized_metric")

@@ -1,0 +1,204 @@
+"""Table I's FPS of one model: ``python -m radet.bench fps (--model VARIANT | --ckpt PATH) [--root DIR]
+[--version V] [--split S] [--frames N] [--warmup W] [--device D] [--threads T] [--json FILE] [OVERRIDES...]``.
+
+The number is that of ``metrics.json`` after training: :func:`radet.lit.fps.measure_fps` at batch 1 on
+the first ``--warmup + --frames`` samples of the split (forward + decoding, median latency after the
+warm-up frames, data loading excluded, CUDA synchronised).
+
+- ``--model VARIANT`` builds ``conf/model/<VARIANT>.yaml`` as training composes it (Hydra overrides of the
+  train config may follow, e.g. ``experiment=smoke`` or ``model.head.score_threshold=0.3``), with
+  random weights (seed ``--seed``): an untrained model (its decoding may handle more candidates than a
+  trained one's);
+- ``--ckpt PATH`` loads a training checkpoint: the variant is ``checkpoint["radet_model"]["name"]``, the
+  net is built from the model config stored beside it (so channels etc. match the training run) or, when
+  overrides are given or none is stored, from the variant's config plus the overrides (pass those of the
+  training run, e.g. ``experiment=smoke``); its ``state_dict`` is loaded strictly.
+
+Without ``--root`` a small synthetic set (``--generate-scenes`` x ``--generate-duration`` s) is written to a
+temporary folder and removed at the end; the sample index cache always goes to a temporary folder, so a
+real dataset root may be read-only. It prints one line (model, weights, FPS, latency, frames, warm-up,
+device, threads, split) and ``--json FILE`` writes the same as JSON.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+#: The six paper variants, in Table I order (``conf/model/<name>.yaml``).
+VARIANTS: tuple[str, ...] = (
+    "spp_sscn",
+    "skpbev_sscn",
+    "skpp_sscn",
+    "spp_dpvcn",
+    "skpbev_dpvcn",
+    "skpp_dpvcn",
+)
+
+
+def compose_train_config(overrides: Sequence[str] = ()) -> Any:
+    """The Hydra ``train`` config (no run folder, no dataset access) with ``overrides``."""
+    from hydra import compose, initialize_config_dir
+
+    from radet.paths import config_dir
+
+    with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
+        return compose(config_name="train", overrides=["paths.data_dir=/nonexistent", *overrides])
+
+
+def build_untrained(variant: str, overrides: Sequence[str] = (), seed: int = 0) -> nn.Module:
+    """The variant's detector as training builds it, with seeded random weights."""
+    from hydra.utils import instantiate
+
+    torch.manual_seed(seed)
+    return instantiate(compose_train_config([f"model={variant}", *overrides]).model)
+
+
+def build_from_checkpoint(path: str | Path, overrides: Sequence[str] = ()) -> tuple[nn.Module, str]:
+    """(net with the checkpoint's weights, variant name) of a training checkpoint.
+
+    Raises SystemExit with one line when the file is missing or unreadable, names no variant, or its
+    weights do not fit the model built for it.
+    """
+    from hydra.utils import instantiate
+
+    path = Path(path).expanduser()
+    if not path.is_file():
+        raise SystemExit(f"error: checkpoint not found: {path}")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+        raise SystemExit(f"error: cannot read checkpoint {path}: {type(error).__name__}: {error}") from error
+    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
+        raise SystemExit(f"error: {path} is not a Lightning checkpoint (no state_dict)")
+    stored = checkpoint.get("radet_model") or {}
+    name = stored.get("name")
+    if not name:
+        raise SystemExit(f"error: {path} names no model variant (no radet_model.name): use --model VARIANT")
+    config = stored.get("config")
+    if isinstance(config, dict) and "_target_" in config and not overrides:
+        net = instantiate(config)  # the resolved config of the training run: same channels, same head
+    else:
+        net = instantiate(compose_train_config([f"model={name}", *overrides]).model)
+    # RadarDetector keeps the detector as ``net``: its keys are "net.<...>"
+    weights = {k[len("net.") :]: v for k, v in checkpoint["state_dict"].items() if k.startswith("net.")}
+    try:
+        net.load_state_dict(weights, strict=True)
+    except RuntimeError as error:
+        first = str(error).strip().splitlines()[0]
+        raise SystemExit(f"error: {path} does not fit model {name}: {first}") from error
+    return net, str(name)
+
+
+@contextmanager
+def dataset_root(root: Path | None, scenes: int, duration: float, seed: int) -> Iterator[tuple[Path, Path]]:
+    """(dataset root, work folder): ``root`` or a generated synthetic set, removed afterwards."""
+    with tempfile.TemporaryDirectory(prefix="radet-bench-fps-") as work:
+        work_path = Path(work)
+        if root is not None:
+            yield root, work_path
+            return
+        from radet.data.synthetic import generate
+
+        yield generate(work_path / "nuscenes", seed=seed, scenes=scenes, duration=duration), work_path
+
+
+def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="python -m radet.bench fps",
+        description="FPS at batch 1 on a val split (the measurement of metrics.json).",
+    )
+    which = parser.add_mutually_exclusive_group(required=True)
+    which.add_argument("--model", choices=VARIANTS, help="an untrained variant")
+    which.add_argument("--ckpt", type=Path, help="a training checkpoint (.ckpt)")
+    parser.add_argument("--root", type=Path, help="dataset root (default: a generated synthetic set)")
+    parser.add_argument("--version", default="v1.0-mini", help="table folder (v1.0-trainval for nuScenes)")
+    parser.add_argument("--split", default="mini_val", help="the split timed (val for v1.0-trainval)")
+    parser.add_argument("--frames", type=int, default=50, help="frames timed after the warm-up")
+    parser.add_argument("--warmup", type=int, default=5, help="warm-up frames (not timed)")
+    parser.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")
+    parser.add_argument("--threads", type=int, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--seed", type=int, default=0, help="weights of --model; generated set")
+    parser.add_argument("--generate-scenes", type=int, default=2, help="scenes of the generated set")
+    parser.add_argument("--generate-duration", type=float, default=10.0, help="seconds per generated scene")
+    parser.add_argument("--json", type=Path, help="also write the result as JSON")
+    parser.add_argument(
+        "overrides", nargs="*", help="Hydra overrides of the train config, e.g. experiment=smoke"
+    )
+    args = parser.parse_args(argv)
+    if args.frames < 1 or args.warmup < 0:
+        parser.error("--frames must be >= 1 and --warmup >= 0")
+    return args
+
+
+def run(args: argparse.Namespace) -> dict[str, Any]:
+    """Build the model, read the split and time it; returns the result (also printed)."""
+    from radet.data.dataset import NuScenesRadarDataset
+    from radet.lit.fps import measure_fps
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    device = torch.device(args.device)
+    if args.ckpt is not None:
+        net, name = build_from_checkpoint(args.ckpt, args.overrides)
+        weights = str(args.ckpt)
+    else:
+        net, name, weights = build_untrained(args.model, args.overrides, args.seed), args.model, "untrained"
+    data = compose_train_config(args.overrides).data  # sweeps and point features as in training
+    with dataset_root(args.root, args.generate_scenes, args.generate_duration, args.seed) as (root, work):
+        dataset = NuScenesRadarDataset(
+            root,
+            args.version,
+            args.split,
+            nsweeps=int(data.nsweeps),
+            point_features=list(data.point_features),
+            cache_dir=work / "index_cache",
+        )
+        if len(dataset) == 0:
+            raise SystemExit(f"error: split {args.split} of {root}/{args.version} has no samples")
+        start = time.perf_counter()
+        result = measure_fps(net, dataset, device=device, frames=args.frames, warmup=args.warmup)
+        seconds = time.perf_counter() - start
+    content = {
+        "model": name,
+        "weights": weights,
+        **result.as_dict(),
+        "frames_requested": args.frames,
+        "split": args.split,
+        "root": str(args.root) if args.root is not None else "generated synthetic set",
+        "seconds": seconds,
+    }
+    short = (
+        f" (the split has {len(dataset)} samples)"
+        if result.frames + result.warmup < args.frames + args.warmup
+        else ""
+    )
+    print(
+        f"fps: {name} ({weights}): {result.fps:.2f} Hz, median latency {result.latency_s * 1e3:.1f} ms over "
+        f"{result.frames} frames at batch 1 after {result.warmup} warm-up{short}; device {result.device}; "
+        f"split {args.split} of {content['root']}"
+    )
+    if args.json is not None:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(content, indent=2))
+    return content
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of ``python -m radet.bench fps``."""
+    run(parse_args(argv))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
