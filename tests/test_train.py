@@ -139,7 +139,11 @@ def test_nan_loss_stops_with_the_sample_tokens_or_is_skipped(
 
 
 def test_training_learns_on_the_synthetic_set(tmp_path: Path, data_dir: Path) -> None:
-    """A short run beats the same run with a zero learning rate (the untrained model) on car AP@4.0."""
+    """A short run beats the same run with a zero learning rate (the untrained model) on car AP@4.0.
+
+    Scored on the split it trains on (one 4 s scene): the smoke set is too small to test
+    generalisation; this checks that the loop (targets, losses, optimiser, schedule) learns.
+    """
     common = [
         "experiment=smoke",
         "model=spp_sscn",
@@ -148,8 +152,10 @@ def test_training_learns_on_the_synthetic_set(tmp_path: Path, data_dir: Path) ->
         "trainer.limit_val_batches=null",
         "trainer.limit_train_batches=null",
         "trainer.max_epochs=10",
+        "data.val_split=mini_train",
     ]
     untrained = train(compose_train(tmp_path / "a", [*common, "module.optimizer.lr=0.0"], data_dir))
     trained = train(compose_train(tmp_path / "b", [*common, "module.optimizer.lr=0.003"], data_dir))
     before, after = untrained["val"]["val/car_AP_4.0"], trained["val"]["val/car_AP_4.0"]
-    assert after > before + 0.1, (before, after)
+    print(f"car AP@4.0 untrained {before:.3f}, trained {after:.3f}")
+    assert after > before + 0.2, (before, after)

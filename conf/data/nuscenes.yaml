@@ -19,3 +19,4 @@ data:
 trainer:
   max_epochs: 30
 fps_frames: 50
+test: true

@@ -31,6 +31,8 @@ data:
     duration: 20.0
 
 trainer:
-  max_epochs: 3
-# Timed frames for the FPS in metrics.json (each ~0.6 s for SKPP-DPVCN on a 2-core CPU).
-fps_frames: 20
+  max_epochs: 2
+# Timed frames for the FPS in metrics.json (each ~0.5 s for SKPP-DPVCN on a 2-core CPU).
+fps_frames: 10
+# The synthetic test split is the val split: testing after fit would only repeat the last validation.
+test: false
