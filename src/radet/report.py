@@ -58,6 +58,8 @@ import yaml
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig, OmegaConf
 
+from radet.variants import VARIANTS
+
 log = logging.getLogger(__name__)
 
 __all__ = [
@@ -76,14 +78,6 @@ __all__ = [
 ]
 
 #: The six paper variants in Table I's order.
-VARIANTS: tuple[str, ...] = (
-    "spp_sscn",
-    "skpbev_sscn",
-    "skpp_sscn",
-    "spp_dpvcn",
-    "skpbev_dpvcn",
-    "skpp_dpvcn",
-)
 RENDERERS = {"spp": "SPP", "skpbev": "SKPBEV", "skpp": "SKPP"}
 BACKBONES = {"sscn": "SSCN", "dpvcn": "DPVCN"}
 METRICS_FILE = "metrics.json"

@@ -49,6 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
+from radet.bench._host import cpu_model
 from radet.data.dataset import NuScenesRadarDataset
 from radet.data.index import RADAR_CHANNELS, SampleIndex, load_or_build_index
 from radet.data.radar import StateFilter, read_radar_pcd
@@ -91,18 +92,6 @@ def peak_rss_growth_mib(fn: Callable[[], object]) -> tuple[object, float | None,
         return result, (_status_kib("VmHWM") - base) / 1024, how
     grown = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - base
     return result, grown / (1024 * 1024 if sys.platform == "darwin" else 1024), how
-
-
-def cpu_model() -> str:
-    """CPU model name from /proc/cpuinfo (platform.processor() elsewhere)."""
-    try:
-        with open("/proc/cpuinfo") as handle:
-            for line in handle:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def print_environment() -> None:

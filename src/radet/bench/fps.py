@@ -35,15 +35,9 @@ from typing import Any
 import torch
 from torch import nn
 
+from radet.variants import VARIANTS
+
 #: The six paper variants, in Table I order (``conf/model/<name>.yaml``).
-VARIANTS: tuple[str, ...] = (
-    "spp_sscn",
-    "skpbev_sscn",
-    "skpp_sscn",
-    "spp_dpvcn",
-    "skpbev_dpvcn",
-    "skpp_dpvcn",
-)
 
 
 def compose_train_config(overrides: Sequence[str] = ()) -> Any:

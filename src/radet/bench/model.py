@@ -41,7 +41,6 @@ from __future__ import annotations
 import argparse
 import math
 import os
-import platform
 import statistics
 import tempfile
 import time
@@ -54,15 +53,10 @@ from pathlib import Path
 import torch
 from torch import Tensor, nn
 
+from radet.bench._host import cpu_model
+from radet.variants import VARIANTS
+
 #: The six paper variants, in Table I order.
-VARIANTS: tuple[str, ...] = (
-    "spp_sscn",
-    "skpbev_sscn",
-    "skpp_sscn",
-    "spp_dpvcn",
-    "skpbev_dpvcn",
-    "skpp_dpvcn",
-)
 #: Table I of the paper, FPS [Hz]. (The text, Sec. IV, gives 31.48 Hz for SPP-DPVCN too; the table's
 #: 31.48 is SKPP-DPVCN's, SPP-DPVCN's is 31.98.)
 PAPER_FPS: dict[str, float] = {
@@ -99,18 +93,6 @@ MIB = 2**20
 
 
 # ------------------------------------------------------------------------------------------------ setup
-def cpu_model() -> str:
-    """CPU model name from /proc/cpuinfo (platform.processor() elsewhere)."""
-    try:
-        with open("/proc/cpuinfo") as handle:
-            for line in handle:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
-
-
 def describe_device(device: torch.device) -> str:
     """One line: the accelerator or the CPU, thread count and torch version."""
     if device.type == "cuda":
