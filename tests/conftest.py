@@ -27,3 +27,23 @@ def nusc(synthetic_root: Path):
     from nuscenes import NuScenes
 
     return NuScenes("v1.0-mini", str(synthetic_root), verbose=False)
+
+
+@pytest.fixture
+def max_numel_mode():
+    """A context manager class recording the largest tensor any aten op creates inside it (``.max_numel``)."""
+    from torch.utils._python_dispatch import TorchDispatchMode
+
+    class MaxNumel(TorchDispatchMode):
+        def __init__(self) -> None:
+            super().__init__()
+            self.max_numel = 0
+
+        def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+            out = func(*args, **(kwargs or {}))
+            for t in out if isinstance(out, tuple | list) else (out,):
+                if hasattr(t, "numel"):
+                    self.max_numel = max(self.max_numel, t.numel())
+            return out
+
+    return MaxNumel

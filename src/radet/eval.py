@@ -111,16 +111,8 @@ def _config_differences(stored: Mapping, current: Mapping, limit: int = 3) -> st
     return ", ".join(shown) + more
 
 
-def load_weights(module: RadarDetector, path: str | os.PathLike) -> dict[str, Any]:
-    """Load a training checkpoint's weights into ``module``; returns the checkpoint.
-
-    Raises (one-line messages):
-        FileNotFoundError: no file at ``path``.
-        ConfigError: the file is not a readable Lightning checkpoint.
-        CheckpointMismatchError: the checkpoint holds another variant (the message says which ``model=``
-            to pass), or tensors of other names / shapes (the message names the first one and the
-            differing keys of the stored model config).
-    """
+def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """A Lightning checkpoint as a dict (on the CPU); FileNotFoundError / ConfigError in one line."""
     path = Path(path).expanduser()
     if not path.is_file():
         raise FileNotFoundError(f"checkpoint not found: {path}")
@@ -131,14 +123,26 @@ def load_weights(module: RadarDetector, path: str | os.PathLike) -> dict[str, An
         raise ConfigError(f"cannot read checkpoint {path}: {type(error).__name__}: {first}") from error
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise ConfigError(f"{path} is not a Lightning checkpoint (no state_dict)")
+    return checkpoint
+
+
+def load_weights(module: RadarDetector, path: str | os.PathLike) -> dict[str, Any]:
+    """Load a training checkpoint's weights into ``module``; returns the checkpoint.
+
+    Raises (one-line messages):
+        FileNotFoundError: no file at ``path``.
+        ConfigError: the file is not a readable Lightning checkpoint.
+        CheckpointMismatchError: the checkpoint holds another variant (the message says which ``model=``
+            to pass), or tensors of other names / shapes (the message names the first one and the
+            differing keys of the stored model config).
+    """
+    checkpoint = read_checkpoint(path)
     try:
         module.on_load_checkpoint(checkpoint)  # another variant: names the model= to pass
     except CheckpointMismatchError as error:
         raise CheckpointMismatchError(f"{path}: {error}") from error
     expected = module.state_dict()
-    # Checkpoints of a train.py that passed model_config as an instantiate kwarg hold a second, untrained
-    # network under model_config.* (Hydra instantiated the dict); it is not part of the detector.
-    stored = {k: v for k, v in checkpoint["state_dict"].items() if not k.startswith("model_config.")}
+    stored = checkpoint["state_dict"]
     missing = [k for k in expected if k not in stored]
     unexpected = [k for k in stored if k not in expected]
     reshaped = [k for k in expected if k in stored and tuple(stored[k].shape) != tuple(expected[k].shape)]

@@ -6,7 +6,6 @@ import math
 
 import pytest
 import torch
-from torch.utils._python_dispatch import TorchDispatchMode
 
 from radet.modules.kpconv import KPConv, SparseKPConv, kernel_points, radius_neighbors
 from radet.modules.sparse import BEVGrid, SparseGrid, voxel_padding
@@ -114,25 +113,12 @@ def test_radius_neighbors_no_cross_batch_and_empty_sets() -> None:
         )
 
 
-class _MaxNumel(TorchDispatchMode):
-    def __init__(self) -> None:
-        super().__init__()
-        self.max_numel = 0
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        out = func(*args, **(kwargs or {}))
-        for t in out if isinstance(out, tuple | list) else (out,):
-            if isinstance(t, torch.Tensor):
-                self.max_numel = max(self.max_numel, t.numel())
-        return out
-
-
-def test_radius_neighbors_memory_is_not_quadratic() -> None:
+def test_radius_neighbors_memory_is_not_quadratic(max_numel_mode) -> None:
     gen = torch.Generator().manual_seed(0)
     n = 20000
     xy = torch.rand(n, 2, generator=gen) * 1000.0  # about 0.3 points within 2 m of each point
     batch = torch.randint(0, 4, (n,), generator=gen)
-    with _MaxNumel() as mode:
+    with max_numel_mode() as mode:
         radius_neighbors(xy, batch, xy, batch, 2.0, 16)
     assert mode.max_numel <= 20 * n  # never anything like n * n = 4e8
 

@@ -7,7 +7,6 @@ import math
 import pytest
 import torch
 import torch.nn.functional as F
-from torch.utils._python_dispatch import TorchDispatchMode
 
 import radet.modules.sparse_conv as sparse_conv
 from radet.modules.sparse import (
@@ -208,28 +207,13 @@ def test_rulebook_shared_across_layers_and_replace_features() -> None:
     assert SubMConv2d(4, 4, 5).rulebook(grid) is not a.rulebook(grid)
 
 
-class _MaxNumel(TorchDispatchMode):
-    """Records the largest tensor any aten op creates inside the context."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.max_numel = 0
-
-    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
-        out = func(*args, **(kwargs or {}))
-        for t in out if isinstance(out, tuple | list) else (out,):
-            if isinstance(t, torch.Tensor):
-                self.max_numel = max(self.max_numel, t.numel())
-        return out
-
-
-def test_rulebook_memory_independent_of_grid_area() -> None:
+def test_rulebook_memory_independent_of_grid_area(max_numel_mode) -> None:
     gen = torch.Generator().manual_seed(0)
     ij = torch.unique(torch.randint(0, 240, (2000, 2), generator=gen), dim=0)
     coords = torch.cat([torch.zeros(len(ij), 1, dtype=torch.int64), ij], 1)
     books, peaks = [], []
     for shape in ((240, 240), (4000, 4000)):
-        with _MaxNumel() as mode:
+        with max_numel_mode() as mode:
             books.append(submanifold_rulebook(coords, shape, 3))
         peaks.append(mode.max_numel)
     sizes = [[t.numel() for t in rb.tensors()] for rb in books]

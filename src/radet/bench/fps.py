@@ -66,15 +66,14 @@ def build_from_checkpoint(path: str | Path, overrides: Sequence[str] = ()) -> tu
     """
     from hydra.utils import instantiate
 
+    from radet.errors import ConfigError
+    from radet.eval import read_checkpoint
+
     path = Path(path).expanduser()
-    if not path.is_file():
-        raise SystemExit(f"error: checkpoint not found: {path}")
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
-        raise SystemExit(f"error: cannot read checkpoint {path}: {type(error).__name__}: {error}") from error
-    if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
-        raise SystemExit(f"error: {path} is not a Lightning checkpoint (no state_dict)")
+        checkpoint = read_checkpoint(path)
+    except (FileNotFoundError, ConfigError) as error:
+        raise SystemExit(f"error: {error}") from error
     stored = checkpoint.get("radet_model") or {}
     name = stored.get("name")
     if not name:

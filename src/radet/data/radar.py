@@ -157,13 +157,18 @@ def sweep_points(
         compensated radial velocity), rcs (dBsm), dt (s), vx, vy (compensated radial velocity vector
         rotated into the reference frame, m/s).
     """
-    position = np.stack([records["x"], records["y"], records["z"]], axis=1).astype(np.float64)
-    velocity = np.stack([records["vx_comp"], records["vy_comp"], np.zeros(len(records))], axis=1).astype(
-        np.float64
-    )
-    rotation, translation = sensor_to_reference[:3, :3], sensor_to_reference[:3, 3]
-    moved = position @ rotation.T + translation
-    turned = velocity @ rotation.T
+    values = np.stack([records[f] for f in _VALUE_FIELDS], axis=1).astype(np.float64)
+    rows = np.broadcast_to(np.asarray(sensor_to_reference, dtype=np.float64)[:3], (len(values), 3, 4))
+    return _reference_columns(values, rows, np.full(len(values), float(time_lag)))
+
+
+def _reference_columns(values: np.ndarray, rows: np.ndarray, lags: np.ndarray) -> dict[str, np.ndarray]:
+    """The float64 columns of :data:`POINT_COLUMNS` from record values [N, 6] (:data:`_VALUE_FIELDS`),
+    each point's sensor -> reference rows [N, 3, 4] and time lags [N]."""
+    position = values[:, 0:3]
+    velocity = np.concatenate([values[:, 3:5], np.zeros((len(values), 1))], axis=1)
+    moved = np.einsum("nij,nj->ni", rows[:, :, :3], position) + rows[:, :, 3]
+    turned = np.einsum("nij,nj->ni", rows[:, :, :3], velocity)
     radius = np.hypot(position[:, 0], position[:, 1])
     radial = (position[:, 0] * velocity[:, 0] + position[:, 1] * velocity[:, 1]) / np.maximum(radius, 1e-6)
     return {
@@ -171,8 +176,8 @@ def sweep_points(
         "y": moved[:, 1],
         "z": moved[:, 2],
         "v_r": radial,
-        "rcs": records["rcs"].astype(np.float64),
-        "dt": np.full(len(records), float(time_lag)),
+        "rcs": values[:, 5],
+        "dt": lags,
         "vx": turned[:, 0],
         "vy": turned[:, 1],
     }
@@ -231,23 +236,7 @@ def aggregate_sweeps(
         keep
     ]
     lags = np.repeat(np.array([lag for _, _, lag in sweeps], dtype=np.float64), counts)[keep]
-    values = values[keep]
-    position = values[:, 0:3]
-    velocity = np.concatenate([values[:, 3:5], np.zeros((len(values), 1))], axis=1)
-    moved = np.einsum("nij,nj->ni", rows[:, :, :3], position) + rows[:, :, 3]
-    turned = np.einsum("nij,nj->ni", rows[:, :, :3], velocity)
-    radius = np.hypot(position[:, 0], position[:, 1])
-    radial = (position[:, 0] * velocity[:, 0] + position[:, 1] * velocity[:, 1]) / np.maximum(radius, 1e-6)
-    merged = {
-        "x": moved[:, 0],
-        "y": moved[:, 1],
-        "z": moved[:, 2],
-        "v_r": radial,
-        "rcs": values[:, 5],
-        "dt": lags,
-        "vx": turned[:, 0],
-        "vy": turned[:, 1],
-    }
+    merged = _reference_columns(values[keep], rows, lags)
     points = np.stack([merged[c] for c in columns], axis=1).astype(np.float32)
     if point_range is not None:  # on the float32 values, so no returned point lies outside the range
         x, y = merged["x"].astype(np.float32), merged["y"].astype(np.float32)
