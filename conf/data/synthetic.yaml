@@ -11,7 +11,7 @@ data:
   val_split: mini_val
   test_split: null
   nsweeps: 7
-  point_features: [x, y, v_r, rcs, dt]
+  point_features: [x, y, v_r, rcs]  # paper; `dt` (time lag of the sweep, s) is an opt-in extension
   point_range: ['${grid.x_min}', '${grid.y_min}', '${grid.x_max}', '${grid.y_max}']
   state_filter: null  # the devkit's defaults; {disabled: true} keeps every return
   min_distance: 1.0  # drop returns within 1 m of their sensor, as the devkit's from_file_multisweep

@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from radet.modules.backbones import DPVCBlock, SparseEncoderFPN
 from radet.modules.kpconv import KPConv
-from radet.modules.sparse import BEVGrid, SparseGrid
+from radet.modules.sparse import BEVGrid, SparseGrid, voxel_padding
 
 GEOMETRY = BEVGrid(-8, 8, -8, 8, 0.5)  # 32 x 32 cells
 
@@ -106,3 +106,54 @@ def test_encoder_fpn_outputs_the_requested_strides() -> None:
             assert parents <= sites  # every input cell is represented at every stride
             if block == "ssc":
                 assert sites == parents  # submanifold: no new sites without padding
+
+
+def test_zero_skipping_dpvc_block_equals_the_plain_padded_block() -> None:
+    """The first SubMConv and KPConv read only the unpadded sites: same outputs and gradients."""
+    grid = _grid(channels=4, sites=120, seed=4)
+    grid = grid.replace_features(grid.features.double())
+    for max_neighbors in (None, 9):
+        torch.manual_seed(0)
+        skipping = DPVCBlock(4, 6, GEOMETRY, kpconv_radius=2.0, max_neighbors=max_neighbors).double()
+        plain = DPVCBlock(4, 6, GEOMETRY, kpconv_radius=2.0, max_neighbors=max_neighbors).double()
+        plain.skip_padding_zeros = False
+        plain.load_state_dict(skipping.state_dict())
+        _randomise(skipping)
+        plain.load_state_dict(skipping.state_dict())
+        for mode in ("eval", "train"):
+            for block in (skipping, plain):
+                block.train(mode == "train")
+            feats = [grid.features.clone().requires_grad_() for _ in range(2)]
+            outs = [b(grid.replace_features(f)) for b, f in zip((skipping, plain), feats, strict=True)]
+            assert outs[0].coords is outs[1].coords
+            torch.testing.assert_close(outs[0].features, outs[1].features, rtol=1e-10, atol=1e-10)
+            probe = torch.randn(outs[0].features.shape, dtype=torch.float64)
+            for out in outs:
+                (out.features * probe).sum().backward()
+            torch.testing.assert_close(feats[0].grad, feats[1].grad, rtol=1e-10, atol=1e-10)
+            for (name, p), q in zip(skipping.named_parameters(), plain.parameters(), strict=True):
+                torch.testing.assert_close(p.grad, q.grad, rtol=1e-10, atol=1e-10, msg=name)
+                p.grad = q.grad = None
+        # the skipping block really gathers less: its first layers read the unpadded sites only
+        padded = voxel_padding(grid)
+        first_kp = skipping.point_branch.convs[0]
+        skip_rb, _ = first_kp.rulebook(grid, GEOMETRY, into=padded)
+        assert skip_rb.num_inputs == grid.num_sites
+        assert skip_rb.num_pairs < first_kp.rulebook(padded, GEOMETRY)[0].num_pairs
+        first_ssc = skipping.voxel_branch[0][0]
+        assert first_ssc.rulebook(grid, padded).num_pairs < first_ssc.rulebook(padded).num_pairs
+
+
+def test_dpvc_block_uses_every_cell_within_the_radius_by_default() -> None:
+    grid = _grid(channels=4, sites=200, seed=7)
+    block = DPVCBlock(4, 6, GEOMETRY)  # the paper's 3.75 m
+    block.eval()
+    with torch.no_grad():
+        out = block(grid)
+    conv = block.point_branch.convs[1]  # reads the padded grid
+    centres = GEOMETRY.cell_centres(out.coords[:, 1:], dtype=torch.float64)
+    d2 = (centres[:, None] - centres[None]).square().sum(-1)
+    within = ((d2 <= 3.75**2) & (out.coords[:, None, 0] == out.coords[None, :, 0])).sum(1)
+    assert conv.last_neighborhood.used.tolist() == within.tolist()
+    assert conv.last_neighborhood.summary()["truncated"] == 0.0
+    assert int(within.max()) > 16  # more than the old 16-nearest cap would have kept

@@ -1,4 +1,5 @@
-"""KPConv and the radius neighbour search against brute-force python loops."""
+"""KPConv, the radius neighbour search and the grid (lattice) neighbourhoods against brute force:
+python loops over every support, and all-pairs distance matrices in float64."""
 
 from __future__ import annotations
 
@@ -7,14 +8,16 @@ import math
 import pytest
 import torch
 
-from radet.modules.kpconv import KPConv, SparseKPConv, kernel_points, radius_neighbors
+from radet.modules.kpconv import KPConv, SparseKPConv, kernel_points, radius_neighbors, radius_pairs
+from radet.modules.rulebook import disc_offsets, offset_rulebook
 from radet.modules.sparse import BEVGrid, SparseGrid, voxel_padding
 
 F64 = torch.float64
 
 
-def brute_neighbors(q_xy, q_b, s_xy, s_b, radius, max_nb) -> list[list[int]]:
-    """For each query: supports of its batch within radius (inclusive), nearest first, ties by index."""
+def brute_neighbors(q_xy, q_b, s_xy, s_b, radius, max_nb=None) -> list[list[int]]:
+    """For each query: supports of its batch within radius (inclusive), nearest first, ties by index,
+    at most max_nb (None: all), padded with len(s_xy) to max_nb (None: not padded)."""
     q_xy, q_b, s_xy, s_b = q_xy.tolist(), q_b.tolist(), s_xy.tolist(), s_b.tolist()
     result = []
     for (qx, qy), qb in zip(q_xy, q_b, strict=True):
@@ -24,12 +27,12 @@ def brute_neighbors(q_xy, q_b, s_xy, s_b, radius, max_nb) -> list[list[int]]:
             if sb == qb and d2 <= radius * radius:
                 cands.append((d2, s))
         chosen = [s for _, s in sorted(cands)[:max_nb]]
-        result.append(chosen + [len(s_xy)] * (max_nb - len(chosen)))
+        result.append(chosen + [len(s_xy)] * ((max_nb or 0) - len(chosen)))
     return result
 
 
-def brute_kpconv(q_xy, q_b, s_xy, s_b, feats, weight, kp, radius, sigma, max_nb) -> torch.Tensor:
-    """out(q) = sum over the nearest max_nb supports within r of sum_k h_ik W_k^T f_i (plain loops)."""
+def brute_kpconv(q_xy, q_b, s_xy, s_b, feats, weight, kp, radius, sigma, max_nb=None) -> torch.Tensor:
+    """out(q) = sum over the supports within r (the nearest max_nb) of sum_k h_ik W_k^T f_i (loops)."""
     rows = []
     for q, nbrs in enumerate(brute_neighbors(q_xy, q_b, s_xy, s_b, radius, max_nb)):
         acc = torch.zeros(weight.shape[2], dtype=weight.dtype)
@@ -87,14 +90,23 @@ def test_radius_neighbors_equals_brute_force() -> None:
     q_xy[0] = torch.tensor([102.0, 3.0], dtype=F64)
     s_b[0], q_b[0] = 1, 1
     q_xy[1] = torch.tensor([-500.0, -500.0], dtype=F64)
-    for max_nb in (4, 64):
+    expected_all = brute_neighbors(q_xy, q_b, s_xy, s_b, r)
+    widest = max(len(row) for row in expected_all)
+    assert widest > 4  # truncation is exercised below
+    for max_nb in (4, 64, None):
         got = radius_neighbors(q_xy, q_b, s_xy, s_b, r, max_nb)
-        assert got.dtype == torch.int64 and got.shape == (60, max_nb)
-        expected = brute_neighbors(q_xy, q_b, s_xy, s_b, r, max_nb)
-        assert got.tolist() == expected
+        columns = max_nb or widest  # None: as wide as the largest neighbourhood
+        assert got.dtype == torch.int64 and got.shape == (60, columns)
+        assert got.tolist() == brute_neighbors(q_xy, q_b, s_xy, s_b, r, columns)
     assert 0 in got[0].tolist()  # the point at exactly r counts
-    assert got[1].tolist() == [200] * 64
-    assert max(sum(s < 200 for s in row) for row in expected) > 4  # truncation was exercised
+    assert got[1].tolist() == [200] * widest
+    pairs = radius_pairs(q_xy, q_b, s_xy, s_b, r)
+    assert pairs.candidates.tolist() == [len(row) for row in expected_all]
+    by_query = [[] for _ in range(60)]
+    for q, s, rank in zip(pairs.query.tolist(), pairs.support.tolist(), pairs.rank.tolist(), strict=True):
+        assert rank == len(by_query[q])
+        by_query[q].append(s)
+    assert by_query == expected_all
 
 
 def test_radius_neighbors_no_cross_batch_and_empty_sets() -> None:
@@ -119,13 +131,14 @@ def test_radius_neighbors_memory_is_not_quadratic(max_numel_mode) -> None:
     xy = torch.rand(n, 2, generator=gen) * 1000.0  # about 0.3 points within 2 m of each point
     batch = torch.randint(0, 4, (n,), generator=gen)
     with max_numel_mode() as mode:
-        radius_neighbors(xy, batch, xy, batch, 2.0, 16)
+        radius_neighbors(xy, batch, xy, batch, 2.0)
     assert mode.max_numel <= 20 * n  # never anything like n * n = 4e8
 
 
-def test_kpconv_equals_brute_force_and_gradients() -> None:
+@pytest.mark.parametrize("max_nb", [None, 6])
+def test_kpconv_equals_brute_force_and_gradients(max_nb, caplog) -> None:
     q_xy, q_b, s_xy, s_b = random_clouds(1, 14, 40, batch_size=2, extent=3.0)
-    r, max_nb = 1.25, 6
+    r = 1.25
     s_xy[0], q_xy[0], s_b[0], q_b[0] = (
         torch.tensor([1.25, 0.5], dtype=F64),
         torch.tensor([0.0, 0.5], dtype=F64),
@@ -135,15 +148,21 @@ def test_kpconv_equals_brute_force_and_gradients() -> None:
     q_xy[1] = torch.tensor([50.0, 50.0], dtype=F64)  # no neighbours
     conv = KPConv(3, 4, radius=r, sigma=0.6 * r, max_neighbors=max_nb).double()
     feats = torch.randn(40, 3, dtype=F64, requires_grad=True)
-    out = conv(q_xy, q_b, s_xy, s_b, feats)
+    with caplog.at_level("WARNING"):
+        out = conv(q_xy, q_b, s_xy, s_b, feats)
     weight_o = conv.weight.detach().clone().requires_grad_()
     feats_o = feats.detach().clone().requires_grad_()
     expected = brute_kpconv(q_xy, q_b, s_xy, s_b, feats_o, weight_o, conv.kernel_points, r, 0.6 * r, max_nb)
     torch.testing.assert_close(out, expected, rtol=1e-10, atol=1e-10)
     assert out[1].abs().max() == 0 and out.abs().sum(1).gt(0).sum() >= 10
-    nbrs = brute_neighbors(q_xy, q_b, s_xy, s_b, r, 10**6)
-    assert max(sum(s < 40 for s in row) for row in nbrs) > max_nb  # truncation exercised
+    nbrs = brute_neighbors(q_xy, q_b, s_xy, s_b, r)
+    assert max(len(row) for row in nbrs) > 6  # a cap of 6 truncates
     assert 0 in nbrs[0]  # the support at exactly r is a neighbour
+    summary = conv.last_neighborhood.summary()
+    assert summary["max"] == (max_nb or max(len(row) for row in nbrs))
+    truncated = sum(len(row) > 6 for row in nbrs) / len(nbrs) if max_nb else 0.0
+    assert summary["truncated"] == pytest.approx(truncated)
+    assert ("truncates" in caplog.text) == (max_nb is not None)  # a cap that cuts is reported
     probe = torch.randn(out.shape, dtype=F64)
     (out * probe).sum().backward()
     (expected * probe).sum().backward()
@@ -154,33 +173,138 @@ def test_kpconv_equals_brute_force_and_gradients() -> None:
 
 def test_kpconv_init_and_defaults() -> None:
     conv = KPConv(32, 64, radius=3.75)
-    assert conv.weight.shape == (15, 32, 64) and conv.sigma == pytest.approx(1.5)
+    assert conv.weight.shape == (15, 32, 64) and conv.sigma == pytest.approx(
+        3.75 * 1.2 / 2.5
+    )  # KP_extent / conv_radius
     assert conv.weight.abs().max() <= 1 / math.sqrt(32 * 64)  # kaiming_uniform(a=sqrt(5)), fan_in = 32*64
-    assert conv.max_neighbors == 32 and conv.kernel_points.norm(dim=1).max() <= 3.75
+    assert conv.max_neighbors is None and conv.kernel_points.norm(dim=1).max() <= 3.75
+    with pytest.raises(ValueError, match="max_neighbors"):
+        KPConv(3, 4, radius=1.0, max_neighbors=0)
 
 
-def test_sparse_kpconv_on_cell_centres() -> None:
-    geometry = BEVGrid(x_min=-5, x_max=5, y_min=-3, y_max=4, cell_size=0.5)
-    gen = torch.Generator().manual_seed(3)
-    h, w = geometry.shape(2)
-    occ = torch.rand(2, h, w, generator=gen) < 0.3
-    coords = occ.nonzero()
-    grid = SparseGrid(torch.randn(len(coords), 3, generator=gen, dtype=F64), coords, (h, w), 2, 2)
-    r = 2.25
-    conv = SparseKPConv(3, 5, radius=r, max_neighbors=7).double()
-    out = conv(grid, geometry)
-    assert out.coords is grid.coords and out.features.shape == (len(coords), 5)
-    # cell centres at stride 2 (1 m cells): x = -5 + (i + 0.5) * 1
-    xy = torch.stack([-5 + (coords[:, 1] + 0.5), -3 + (coords[:, 2] + 0.5)], 1).to(F64)
-    b = coords[:, 0]
-    expected = brute_kpconv(
-        xy, b, xy, b, grid.features, conv.weight.detach(), conv.kernel_points, r, 0.4 * r, 7
-    )
-    torch.testing.assert_close(out.features, expected, rtol=1e-10, atol=1e-10)
-    # a second layer on the same (or a replaced-features) structure reuses the neighbour table
-    n_cached = len(grid.cache)
-    SparseKPConv(5, 5, radius=r, max_neighbors=7).double()(out, geometry)
-    assert len(grid.cache) == n_cached
+# ------------------------------------------------------------------------------------------------
+# KPConv on a sparse grid: the lattice neighbourhood (a disc of offsets) and the offset table
+
+# Odd numbers of cells (24 x 22 at 0.5 m), so that strides 2-16 have partial cells at the edges.
+GEOMETRY = BEVGrid(x_min=-6, x_max=6, y_min=-5, y_max=6, cell_size=0.5)
+
+
+def random_sites(seed: int, stride: int, batch_size: int = 3, density: float = 0.25) -> torch.Tensor:
+    """[M, 3] sorted sites at ``stride``, with every corner of every sample's grid occupied."""
+    gen = torch.Generator().manual_seed(seed)
+    h, w = GEOMETRY.shape(stride)
+    occ = torch.rand(batch_size, h, w, generator=gen) < density
+    occ[:, 0, 0] = occ[:, -1, -1] = occ[:, 0, -1] = occ[:, -1, 0] = True  # grid edges, batch boundaries
+    return occ.nonzero()
+
+
+def brute_pairs(out_coords, in_coords, stride: int, radius: float) -> set[tuple[int, int]]:
+    """{(output row, input row)}: same sample, cell centres (float64) within radius, rim included."""
+    c_out = GEOMETRY.cell_centres(out_coords[:, 1:], stride, dtype=F64)
+    c_in = GEOMETRY.cell_centres(in_coords[:, 1:], stride, dtype=F64)
+    d2 = (c_out[:, None, :] - c_in[None, :, :]).square().sum(-1)
+    near = (d2 <= radius * radius) & (out_coords[:, None, 0] == in_coords[None, :, 0])
+    return {tuple(p) for p in near.nonzero().tolist()}
+
+
+def rule_pairs(rulebook) -> set[tuple[int, int]]:
+    return set(zip(rulebook.out_index.tolist(), rulebook.in_index.tolist(), strict=True))
+
+
+@pytest.mark.parametrize("stride", [1, 2, 4, 8, 16])
+def test_grid_neighbourhoods_equal_a_brute_force_radius_search(stride: int) -> None:
+    coords = random_sites(stride, stride)
+    shape = GEOMETRY.shape(stride)
+    spacing = GEOMETRY.cell_size * stride
+    # 3.75 m (the paper's DPVC radius), radii on lattice points (rim exactly representable), tiny
+    for radius in (3.75, 3.0 * spacing, 5.0 * spacing, 0.1):
+        offsets = disc_offsets(radius, spacing)
+        expected = brute_pairs(coords, coords, stride, radius)
+        rb = offset_rulebook(coords, coords, shape, offsets, identity=True)
+        assert rule_pairs(rb) == expected  # every site within r, none outside
+        assert rb.num_pairs == len(expected)  # no pair twice
+        assert rb.identity_offset == 0 and offsets[0].tolist() == [0, 0]
+        d = offsets.double().norm(dim=1)
+        assert bool((d[1:] >= d[:-1]).all())  # nearest first
+    # from a subset of the sites into a superset (the zero-skipping layers of a DPVC block)
+    sub = coords[torch.arange(len(coords)) % 3 == 0]
+    grid = SparseGrid(torch.zeros(len(sub), 0, dtype=F64), sub, shape, stride, 3)
     padded = voxel_padding(grid)
-    SparseKPConv(3, 5, radius=r, max_neighbors=7).double()(padded, geometry)
+    rb = offset_rulebook(sub, padded.coords, shape, disc_offsets(3.75, spacing))
+    assert rule_pairs(rb) == brute_pairs(padded.coords, sub, stride, 3.75)
+
+
+def test_grid_neighbourhood_cap_keeps_the_nearest() -> None:
+    coords = random_sites(0, 1, density=0.5)
+    shape = GEOMETRY.shape(1)
+    radius, cap = 1.6, 5
+    rb = offset_rulebook(coords, coords, shape, disc_offsets(radius, 0.5), max_per_output=cap)
+    centres = GEOMETRY.cell_centres(coords[:, 1:], 1, dtype=F64)
+    expected = brute_neighbors(centres, coords[:, 0], centres, coords[:, 0], radius, cap)
+    got = {(o, i) for o, i in rule_pairs(rb)}
+    assert got == {(q, s) for q, row in enumerate(expected) for s in row if s < len(coords)}
+    full = brute_neighbors(centres, coords[:, 0], centres, coords[:, 0], radius)
+    assert rb.candidates.tolist() == [len(row) for row in full]
+    assert max(len(row) for row in full) > cap
+
+
+def _sparse_kpconv_case(stride: int, seed: int = 3):
+    coords = random_sites(seed, stride, batch_size=2, density=0.3)
+    gen = torch.Generator().manual_seed(seed)
+    grid = SparseGrid(
+        torch.randn(len(coords), 3, generator=gen, dtype=F64), coords, GEOMETRY.shape(stride), stride, 2
+    )
+    return grid, GEOMETRY.cell_centres(coords[:, 1:], stride, dtype=F64), coords[:, 0]
+
+
+@pytest.mark.parametrize(("stride", "max_nb"), [(1, None), (2, None), (1, 7), (8, None)])
+def test_sparse_kpconv_equals_brute_force_kpconv(stride: int, max_nb, caplog) -> None:
+    grid, xy, b = _sparse_kpconv_case(stride)
+    r = 2.25
+    conv = SparseKPConv(3, 5, radius=r, max_neighbors=max_nb).double()
+    feats = grid.features.clone().requires_grad_()
+    with caplog.at_level("WARNING"):
+        out = conv(grid.replace_features(feats), GEOMETRY)
+    assert out.coords is grid.coords and out.features.shape == (grid.num_sites, 5)
+    weight_o = conv.weight.detach().clone().requires_grad_()
+    feats_o = grid.features.clone().requires_grad_()
+    expected = brute_kpconv(xy, b, xy, b, feats_o, weight_o, conv.kernel_points, r, conv.sigma, max_nb)
+    torch.testing.assert_close(out.features, expected, rtol=1e-10, atol=1e-10)
+    probe = torch.randn(expected.shape, dtype=F64)
+    (out.features * probe).sum().backward()
+    (expected * probe).sum().backward()
+    torch.testing.assert_close(feats.grad, feats_o.grad, rtol=1e-10, atol=1e-10)
+    torch.testing.assert_close(conv.weight.grad, weight_o.grad, rtol=1e-10, atol=1e-10)
+    counts = [len(row) for row in brute_neighbors(xy, b, xy, b, r)]
+    assert conv.last_neighborhood.within_radius.tolist() == counts
+    summary = conv.last_neighborhood.summary()
+    truncated = sum(c > max_nb for c in counts) / len(counts) if max_nb else 0.0
+    assert summary["truncated"] == pytest.approx(truncated) and (truncated > 0) == (max_nb is not None)
+    assert ("truncates" in caplog.text) == (max_nb is not None)
+
+
+@pytest.mark.parametrize("max_nb", [None, 7])
+def test_sparse_kpconv_into_a_padded_grid_reads_only_the_unpadded_sites(max_nb) -> None:
+    grid, _, _ = _sparse_kpconv_case(1, seed=5)
+    padded = voxel_padding(grid)  # zeros at the new sites
+    conv = SparseKPConv(3, 4, radius=1.8, max_neighbors=max_nb).double()
+    skipping = conv(grid, GEOMETRY, into=padded)
+    plain = conv(padded, GEOMETRY)
+    assert skipping.coords is padded.coords
+    torch.testing.assert_close(skipping.features, plain.features, rtol=1e-10, atol=1e-10)
+    # the skipping rule book gathers only from the unpadded sites
+    rb, _ = conv.rulebook(grid, GEOMETRY, into=padded)
+    assert rb.num_inputs == grid.num_sites and rb.num_pairs < conv.rulebook(padded, GEOMETRY)[0].num_pairs
+
+
+def test_sparse_kpconv_rulebook_is_shared_and_memoised() -> None:
+    grid, _, _ = _sparse_kpconv_case(2)
+    a, b = SparseKPConv(3, 5, radius=2.25).double(), SparseKPConv(5, 5, radius=2.25).double()
+    out = a(grid, GEOMETRY)
+    n_cached = len(grid.cache)
+    b(out, GEOMETRY)
+    assert len(grid.cache) == n_cached  # the second layer on the same structure reuses it
+    assert a.rulebook(grid, GEOMETRY)[0] is b.rulebook(out, GEOMETRY)[0]
+    padded = voxel_padding(grid)
+    a(padded, GEOMETRY)
     assert len(padded.cache) >= 1 and padded.cache is not grid.cache

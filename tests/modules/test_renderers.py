@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from radet.modules.renderers import SKPBEV, SPP, MultiGridRenderer
@@ -64,17 +65,28 @@ def test_skpp_equals_the_sum_of_batch_normalised_renderers() -> None:
     torch.testing.assert_close(out.features, expected, atol=1e-4, rtol=1e-4)
 
 
-def test_skpbev_queries_the_cell_centres_over_raw_points() -> None:
+@pytest.mark.parametrize("constant_feature", [False, True])
+def test_skpbev_queries_the_cell_centres_over_raw_points(constant_feature: bool) -> None:
     grid = BEVGrid(-10, 10, -10, 10, 1.0)
-    skpbev = SKPBEV(FEATURES, grid, 8, radius=1.5).eval()
+    skpbev = SKPBEV(FEATURES, grid, 8, radius=1.5, constant_feature=constant_feature).eval()
+    assert skpbev.kpconv.in_channels == 3 + int(constant_feature)  # v_r, rcs, dt (+ 1)
+    assert skpbev.kpconv.max_neighbors is None  # every point within the radius
     points, batch_index = _points(120)
     out = skpbev(points, batch_index, 2)
     centres = grid.cell_centres(out.coords[:, 1:])
-    support = torch.cat([points[:, 2:], torch.ones(len(points), 1)], 1)
+    support = points[:, 2:]
+    if constant_feature:
+        support = torch.cat([support, torch.ones(len(points), 1)], 1)
     raw = skpbev.kpconv(centres, out.coords[:, 0], points[:, :2], batch_index, support)
     torch.testing.assert_close(out.features, torch.relu(skpbev.norm(raw)))
     # a cell far from the others still sees its own points: no all-zero row before the ReLU
     assert (raw.abs().sum(1) > 0).all()
+
+
+def test_skpbev_needs_an_input_feature() -> None:
+    with pytest.raises(ValueError, match="constant_feature"):
+        SKPBEV(("x", "y"), BEVGrid(), 8)
+    assert SKPBEV(("x", "y"), BEVGrid(), 8, constant_feature=True).kpconv.in_channels == 1
 
 
 def test_empty_input_renders_an_empty_grid() -> None:

@@ -5,5 +5,6 @@ grid: ${grid}
 out_channels: 32
 radius: 1.5
 num_kernel_points: 15
-sigma: null  # 0.4 * radius
-max_neighbors: 32
+sigma: null  # 0.48 * radius (KPConv-PyTorch: KP_extent / conv_radius = 1.2 / 2.5; docs/paper.md)
+max_neighbors: null  # every point within the radius; an int caps it (logged when it truncates)
+constant_feature: false  # opt-in extension: a constant 1 beside the point features

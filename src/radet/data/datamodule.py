@@ -71,7 +71,7 @@ class RadarDataModule(L.LightningDataModule):
         val_split: str,
         test_split: str | None = None,
         nsweeps: int = 7,
-        point_features: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
+        point_features: Sequence[str] = ("x", "y", "v_r", "rcs"),
         point_range: Sequence[float] = (-60.0, -60.0, 60.0, 60.0),
         state_filter: dict[str, Any] | None = None,
         min_distance: float = 1.0,

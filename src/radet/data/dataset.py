@@ -63,7 +63,7 @@ class NuScenesRadarDataset(Dataset):
         version: str,
         split: str,
         nsweeps: int = 7,
-        point_features: Sequence[str] = ("x", "y", "v_r", "rcs", "dt"),
+        point_features: Sequence[str] = ("x", "y", "v_r", "rcs"),
         point_range: tuple[float, float, float, float] = (-60.0, -60.0, 60.0, 60.0),
         state_filter: StateFilter | None = None,
         min_distance: float = 1.0,

@@ -26,6 +26,8 @@ import lightning as L
 import torch
 
 from radet.data.collate import RadarBatch
+from radet.data.index import CLASS_NAMES
+from radet.errors import ConfigError
 from radet.lit.metrics import GroundTruth, NuScenesDetectionMetric
 from radet.modules.detector import SparseRadarDetector
 from radet.modules.heads import Detections
@@ -39,6 +41,22 @@ class NonFiniteLossError(RuntimeError):
 
 class CheckpointMismatchError(RuntimeError):
     """A checkpoint of another model variant."""
+
+
+def check_class_order(net: torch.nn.Module) -> None:
+    """The head's classes must be the dataset's label order: a label is an index into both.
+
+    Raises:
+        ConfigError: naming ``model.head.class_names`` and the order it must have.
+    """
+    names = tuple(getattr(getattr(net, "head", None), "class_names", None) or ())
+    if names != CLASS_NAMES:
+        raise ConfigError(
+            f"model.head.class_names {list(names)} differs from the dataset's label order "
+            f"{list(CLASS_NAMES)} (the nuScenes devkit's DETECTION_NAMES): labels index both, so any "
+            "other order or subset mislabels training and evaluation; keep that list and group the "
+            "classes with model.head.branches"
+        )
 
 
 class RadarDetector(L.LightningModule):
@@ -68,6 +86,7 @@ class RadarDetector(L.LightningModule):
             raise ValueError(f"nan_policy must be 'stop' or 'skip', got {nan_policy!r}")
         if metric_ground_truth not in ("index", "tables"):
             raise ValueError(f"metric_ground_truth must be 'index' or 'tables', got {metric_ground_truth!r}")
+        check_class_order(net)
         self.net = net
         self.optimizer_factory, self.scheduler_factory = optimizer, scheduler
         self.nan_policy, self.metric_ground_truth = nan_policy, metric_ground_truth

@@ -2,27 +2,66 @@
 
     out(q) = sum_{i in N(q)} sum_k h_ik W_k^T f_i,     h_ik = max(0, 1 - ||(p_i - q) - x_k|| / sigma)
 
-over the supports p_i within ``radius`` of the query q (at most ``max_neighbors`` nearest), with
-K fixed kernel points x_k (:func:`kernel_points`), linear influence, no normalisation and no bias.
+over every support p_i within ``radius`` of the query q (the radius is the operator's reach: by
+default nothing is cut; ``max_neighbors`` is an opt-in cap to the nearest ones, and a layer that
+truncates says so in the log), with K fixed kernel points x_k (:func:`kernel_points`), linear
+influence, no normalisation and no bias.
+
+Two forms of the same operator:
+
+- :class:`KPConv`, on point clouds (queries and supports anywhere, e.g. SKPBEV's raw radar points):
+  the pairs of :func:`~radet.modules.neighbors.radius_pairs`, an influence per pair.
+- :class:`SparseKPConv`, on a sparse grid, where queries and supports are cell centres: p_i - q is
+  a lattice offset d times the cell size, so the neighbourhood is a disc of offsets
+  (:func:`~radet.modules.rulebook.disc_offsets`, a rule book like a submanifold convolution's)
+  and the influence depends on the offset only, a table h [O, K] computed once per (radius, cell
+  size, sigma, kernel). Then
+
+      out(q) = sum_d W'_d^T f(q + d),     W'_d = sum_k h_dk W_k,
+
+  a sparse convolution over the disc whose O offset weights are spanned by the K kernel-point
+  weights (:func:`~radet.modules.sparse_conv.rulebook_conv`), exactly the formula above.
 """
 
 from __future__ import annotations
 
 import functools
+import logging
 import math
+from typing import NamedTuple
 
 import torch
 from torch import Tensor, nn
 
-from radet.modules.neighbors import radius_neighbors
+from radet.modules.neighbors import RadiusPairs, radius_neighbors, radius_pairs
+from radet.modules.rulebook import RuleBook, disc_offsets, lookup_sorted, offset_rulebook
+from radet.modules.sparse_conv import rulebook_conv, rulebook_into
 from radet.modules.sparse_grid import BEVGrid, SparseGrid
 
-__all__ = ["KPConv", "SparseKPConv", "kernel_points", "radius_neighbors"]
+__all__ = [
+    "KPConv",
+    "SIGMA_RADIUS_RATIO",
+    "NeighborhoodCounts",
+    "SparseKPConv",
+    "influence_table",
+    "kernel_points",
+    "radius_neighbors",
+    "radius_pairs",
+]
 
-# Mean distance of the non-centre kernel points from the centre, as a fraction of the radius
-# (the convention of the reference implementation: the outer points sit at about 0.8 r, so their
-# influence, sigma ~ 0.4 r, still covers the rim of the disc).
+log = logging.getLogger(__name__)
+
+# Mean distance of the non-centre kernel points from the centre, as a fraction of the radius (the
+# outer points sit at about 0.8 r, so that their influence still covers the rim of the disc).
 _MEAN_RADIUS_RATIO = 2.0 / 3.0
+
+#: Default influence distance sigma as a fraction of the radius: KPConv-PyTorch's standard
+#: configuration, KP_extent / conv_radius = 1.2 / 2.5 (its blocks set sigma = radius * KP_extent /
+#: conv_radius). The paper gives no sigma (docs/paper.md).
+SIGMA_RADIUS_RATIO = 1.2 / 2.5
+
+#: Elements of the [pairs, K, C_in] products KPConv forms at once (bounds its temporaries).
+_PAIR_CHUNK = 1 << 22
 
 
 @functools.lru_cache(maxsize=32)
@@ -82,6 +121,37 @@ def kernel_points(
     return (_unit_kernel_points(num_points, dimension, seed) * radius).to(dtype)
 
 
+def influence_table(offsets: Tensor, kernel: Tensor, sigma: float) -> Tensor:
+    """[O, K] linear influences h = max(0, 1 - ||d - x_k|| / sigma) of offsets ``d`` [O, 2] (metres)
+    on kernel points ``kernel`` [K, 2] (metres), in the dtype of ``offsets``."""
+    diff = offsets[:, None, :] - kernel.to(offsets.dtype)[None, :, :]
+    return (1.0 - diff.norm(dim=-1) / sigma).clamp_min(0.0)
+
+
+class NeighborhoodCounts(NamedTuple):
+    """Neighbourhood sizes of a KPConv layer's last structure (for benchmarks and logs).
+
+    Attributes:
+        used: [Q] int64 supports each query aggregated.
+        within_radius: [Q] int64 supports within the radius (= ``used`` unless ``max_neighbors``
+            truncated).
+    """
+
+    used: Tensor
+    within_radius: Tensor
+
+    def summary(self) -> dict[str, float]:
+        """mean / max of the neighbours used and the share of truncated neighbourhoods."""
+        if self.used.numel() == 0:
+            return {"mean": 0.0, "max": 0.0, "mean_within_radius": 0.0, "truncated": 0.0}
+        return {
+            "mean": float(self.used.double().mean()),
+            "max": float(self.used.max()),
+            "mean_within_radius": float(self.within_radius.double().mean()),
+            "truncated": float((self.within_radius > self.used).double().mean()),
+        }
+
+
 class KPConv(nn.Module):
     """Rigid 2D KPConv between a query and a support point set (module docstring for the formula).
 
@@ -90,13 +160,15 @@ class KPConv(nn.Module):
         out_channels: C_out.
         radius: neighbourhood radius r (metres); also the kernel's scale.
         num_kernel_points: K.
-        sigma: influence distance of a kernel point; default 0.4 * r (the ratio DESIGN.md takes
-            from the reference implementation).
-        max_neighbors: neighbours kept per query (the nearest ones).
+        sigma: influence distance of a kernel point; default :data:`SIGMA_RADIUS_RATIO` * r = 0.48 r
+            (the reference implementation's KP_extent / conv_radius, ``docs/paper.md``).
+        max_neighbors: None (default): every support within the radius. An int: only the nearest
+            ones (ties: lower support index), an opt-in speed setting; truncation is logged.
         seed: seed of the kernel point layout.
 
     The weight [K, C_in, C_out] is initialised like the reference implementation:
     ``kaiming_uniform_(a=sqrt(5))``, i.e. U(+-1/sqrt(C_in * C_out)) by torch's fan-in rule on a 3D tensor.
+    After each forward, ``last_neighborhood`` holds the :class:`NeighborhoodCounts` it used.
     """
 
     def __init__(
@@ -106,59 +178,84 @@ class KPConv(nn.Module):
         radius: float,
         num_kernel_points: int = 15,
         sigma: float | None = None,
-        max_neighbors: int = 32,
+        max_neighbors: int | None = None,
         seed: int = 0,
     ) -> None:
         super().__init__()
         if radius <= 0:
             raise ValueError(f"KPConv: radius must be > 0, got {radius}")
+        if max_neighbors is not None and max_neighbors < 1:
+            raise ValueError(f"KPConv: max_neighbors must be >= 1 or None, got {max_neighbors}")
         self.in_channels, self.out_channels = in_channels, out_channels
         self.radius = float(radius)
-        self.sigma = float(sigma) if sigma is not None else 0.4 * self.radius
+        self.sigma = float(sigma) if sigma is not None else SIGMA_RADIUS_RATIO * self.radius
+        if self.sigma <= 0:
+            raise ValueError(f"KPConv: sigma must be > 0, got {self.sigma}")
         self.max_neighbors = max_neighbors
         self.num_kernel_points, self.seed = num_kernel_points, seed
         self.register_buffer("kernel_points", kernel_points(num_kernel_points, self.radius, 2, seed))
         self.weight = nn.Parameter(torch.empty(num_kernel_points, in_channels, out_channels))
         nn.init.kaiming_uniform_(self.weight, a=math.sqrt(5))
+        self.last_neighborhood: NeighborhoodCounts | None = None
+        self._warned_truncation = False
+
+    def _report_truncation(self, counts: NeighborhoodCounts, where: str) -> None:
+        """Log (once per layer) that ``max_neighbors`` cut neighbourhoods short (a host sync, only
+        when a cap is set)."""
+        if self.max_neighbors is None or self._warned_truncation:
+            return
+        truncated = int((counts.within_radius > counts.used).sum())
+        if truncated:
+            self._warned_truncation = True
+            log.warning(
+                "%s: max_neighbors=%d truncates %d of %d neighbourhoods within %.2f m (largest: %d); "
+                "max_neighbors=null uses them whole",
+                where,
+                self.max_neighbors,
+                truncated,
+                counts.used.numel(),
+                self.radius,
+                int(counts.within_radius.max()),
+            )
 
     def neighbors(
         self, query_xy: Tensor, query_batch: Tensor, support_xy: Tensor, support_batch: Tensor
-    ) -> Tensor:
-        """[Q, max_neighbors] int64 neighbour table, shadow = S (:func:`radius_neighbors`)."""
-        return radius_neighbors(
-            query_xy, query_batch, support_xy, support_batch, self.radius, self.max_neighbors
-        )
+    ) -> RadiusPairs:
+        """The supports each query aggregates: :func:`radius_pairs`, cut to ``max_neighbors``."""
+        pairs = radius_pairs(query_xy, query_batch, support_xy, support_batch, self.radius)
+        if self.max_neighbors is None:
+            return pairs
+        keep = (pairs.rank < self.max_neighbors).nonzero().squeeze(1)
+        return RadiusPairs(pairs.query[keep], pairs.support[keep], pairs.rank[keep], pairs.candidates)
 
-    def influence(self, query_xy: Tensor, support_xy: Tensor, neighbors: Tensor) -> Tensor:
-        """[Q, max_neighbors, K] linear influence h of each neighbour on each kernel point (0: shadow)."""
-        n_s = support_xy.shape[0]
-        if n_s == 0:
-            return query_xy.new_zeros((*neighbors.shape, self.num_kernel_points))
-        rel = support_xy[neighbors.clamp(max=n_s - 1)] - query_xy[:, None, :]  # [Q, N, 2]
+    def influence(self, query_xy: Tensor, support_xy: Tensor, pairs: RadiusPairs) -> Tensor:
+        """[P, K] linear influence h of each pair's support on each kernel point."""
+        rel = support_xy.index_select(0, pairs.support) - query_xy.index_select(0, pairs.query)  # [P, 2]
         kp = self.kernel_points.to(rel.dtype)
-        # hypot of the two [Q, N, K] differences: no [Q, N, K, 2] temporary
-        dist = torch.hypot(rel[..., 0, None] - kp[:, 0], rel[..., 1, None] - kp[:, 1])
-        h = dist.div_(-self.sigma).add_(1.0).clamp_min_(0.0)
-        return h.mul_((neighbors < n_s)[..., None])
+        # hypot of the two [P, K] differences: no [P, K, 2] temporary
+        dist = torch.hypot(rel[:, 0, None] - kp[:, 0], rel[:, 1, None] - kp[:, 1])
+        return dist.div_(-self.sigma).add_(1.0).clamp_min_(0.0)
 
     def aggregate(
-        self,
-        support_features: Tensor,
-        neighbors: Tensor,
-        influence: Tensor,
-        kernel_index: Tensor | None = None,
+        self, support_features: Tensor, pairs: RadiusPairs, influence: Tensor, num_queries: int
     ) -> Tensor:
-        """[Q, C_out] = sum_n sum_k h[q, n, k] W_k^T f[neighbors[q, n]].
+        """[Q, C_out] = sum over the pairs (q, s) of sum_k h[p, k] W_k^T f[s].
 
-        ``kernel_index`` [K'] (optional): the kernel points that ``influence`` [Q, N, K'] holds (the
-        others have no influence anywhere, so their terms are zero).
+        The per-query sums sum_p h[p, k] f[s_p] ([Q, K', C_in], over the K' kernel points that have
+        any influence) are accumulated in chunks of pairs, then one GEMM applies the weights.
         """
-        padded = torch.cat([support_features, support_features.new_zeros((1, self.in_channels))])  # shadow
-        gathered = padded[neighbors]  # [Q, N, C_in]
-        weighted = influence.transpose(1, 2) @ gathered  # [Q, K', C_in]
-        weight = self.weight if kernel_index is None else self.weight.index_select(0, kernel_index)
-        flat = weighted.reshape(-1, weight.shape[0] * self.in_channels)
-        return flat @ weight.reshape(-1, self.out_channels)
+        active = influence.abs().sum(0) > 0
+        kernel_index = active.nonzero().squeeze(1)
+        h = influence.index_select(1, kernel_index)
+        k, c = h.shape[1], self.in_channels
+        weighted = support_features.new_zeros((num_queries, k * c))
+        step = max(1, _PAIR_CHUNK // max(k * c, 1))
+        for p0 in range(0, pairs.query.numel(), step):
+            gathered = support_features.index_select(0, pairs.support[p0 : p0 + step])
+            term = (h[p0 : p0 + step, :, None] * gathered[:, None, :]).reshape(-1, k * c)
+            weighted = weighted.index_add(0, pairs.query[p0 : p0 + step], term)
+        weight = self.weight.index_select(0, kernel_index).reshape(k * c, self.out_channels)
+        return weighted @ weight
 
     def forward(
         self,
@@ -167,7 +264,7 @@ class KPConv(nn.Module):
         support_xy: Tensor,
         support_batch: Tensor,
         support_features: Tensor,
-        neighbors: Tensor | None = None,
+        neighbors: RadiusPairs | None = None,
     ) -> Tensor:
         """KPConv of ``support_features`` [S, C_in] at the queries.
 
@@ -175,7 +272,7 @@ class KPConv(nn.Module):
             query_xy: [Q, 2] float; query_batch: [Q] int.
             support_xy: [S, 2] float; support_batch: [S] int.
             support_features: [S, C_in].
-            neighbors: optional precomputed [Q, max_neighbors] table from :meth:`neighbors`.
+            neighbors: optional precomputed pairs from :meth:`neighbors`.
 
         Returns:
             [Q, C_out]; zero for a query without neighbours.
@@ -187,9 +284,14 @@ class KPConv(nn.Module):
             )
         if neighbors is None:
             neighbors = self.neighbors(query_xy, query_batch, support_xy, support_batch)
+        counts = NeighborhoodCounts(
+            torch.bincount(neighbors.query, minlength=query_xy.shape[0]), neighbors.candidates
+        )
+        self.last_neighborhood = counts
+        self._report_truncation(counts, f"KPConv(r={self.radius:g} m)")
         with torch.no_grad():  # positions are not learned: no graph through the geometry
             h = self.influence(query_xy, support_xy, neighbors).to(support_features.dtype)
-        return self.aggregate(support_features, neighbors, h)
+        return self.aggregate(support_features, neighbors, h, query_xy.shape[0])
 
     def extra_repr(self) -> str:
         return (
@@ -198,42 +300,100 @@ class KPConv(nn.Module):
         )
 
 
+@functools.lru_cache(maxsize=64)
+def _disc(radius: float, spacing: float) -> Tensor:
+    """[O, 2] int64 disc offsets on a lattice of ``spacing`` m (CPU, memoised)."""
+    return disc_offsets(radius, spacing)
+
+
 class SparseKPConv(KPConv):
     """KPConv over a sparse grid: queries = supports = the active cells' centres (metres).
 
-    ``forward(grid, geometry)`` maps features [M, C_in] -> [M, C_out] on the same structure. The
-    neighbour table and the influences depend only on the structure and the kernel, so they are
-    memoised in the grid's cache and shared by every layer with the same settings.
+    ``forward(grid, geometry)`` maps features [M, C_in] -> [M, C_out] on the same structure, as a
+    sparse convolution over the disc of lattice offsets within the radius at the grid's cell size
+    (module docstring). ``forward(grid, geometry, into=padded)`` evaluates it at the sites of
+    ``padded`` (a superset of ``grid``'s, same grid) reading only ``grid``'s sites: equal to
+    ``forward(padded)`` when ``padded`` holds zeros at its other sites, and cheaper.
+
+    The rule book depends only on the structures, the radius, the cell size and ``max_neighbors``:
+    it is memoised in the grid's cache and shared by every layer with the same settings. Offsets
+    whose influence on every kernel point is zero are left out of it (their terms are zero). The
+    influence table is computed in float64 from the ``kernel_points`` buffer, once per cell size.
     """
 
-    def forward(self, grid: SparseGrid, geometry: BEVGrid) -> SparseGrid:  # type: ignore[override]
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._tables: dict[tuple, tuple[list[int], Tensor]] = {}
+
+    def influences(
+        self, spacing: float, device: torch.device, dtype: torch.dtype
+    ) -> tuple[list[int], Tensor]:
+        """(rows of the disc offsets with any influence, their [O', K] influence table on ``device``).
+
+        Memoised per layer (no host-to-device copy per forward); a changed ``kernel_points`` buffer
+        (e.g. loaded from a checkpoint) invalidates it.
+        """
+        key = (spacing, device, dtype, self.kernel_points.data_ptr(), self.kernel_points._version)
+        if key not in self._tables:
+            offsets = _disc(self.radius, spacing).double() * spacing
+            table = influence_table(offsets, self.kernel_points.detach().cpu().double(), self.sigma)
+            rows = (table.sum(1) > 0).nonzero().squeeze(1).tolist()
+            self._tables[key] = rows, table[rows].to(device=device, dtype=dtype)
+        return self._tables[key]
+
+    def rulebook(
+        self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None
+    ) -> tuple[RuleBook, NeighborhoodCounts]:
+        """(rule book over the offsets with influence, neighbourhood counts over the whole disc)."""
+        target = grid if into is None else into
+        spacing = geometry.cell_size * grid.stride
+        rows, _ = self.influences(spacing, grid.features.device, grid.features.dtype)
+
+        def build() -> tuple[RuleBook, NeighborhoodCounts]:
+            offsets = _disc(self.radius, spacing)
+            same = into is None or into.coords is grid.coords
+            if same or self.max_neighbors is None:
+                full = offset_rulebook(
+                    grid.coords,
+                    target.coords,
+                    grid.spatial_shape,
+                    offsets,
+                    identity=same,
+                    max_per_output=self.max_neighbors,
+                )
+                used = full.pairs_per_output()
+            else:
+                # A cap ranks the neighbours among all of ``into``'s sites (the zeros included), so
+                # the pairs are chosen there and then restricted to ``grid``'s sites: the same
+                # result as the capped KPConv on the padded grid.
+                full = offset_rulebook(
+                    target.coords,
+                    target.coords,
+                    grid.spatial_shape,
+                    offsets,
+                    max_per_output=self.max_neighbors,
+                )
+                used = full.pairs_per_output()
+                to_grid = lookup_sorted(grid.keys(), target.keys())
+                full = full.restrict_inputs(to_grid, grid.num_sites)
+            counts = NeighborhoodCounts(used, used if full.candidates is None else full.candidates)
+            return full.select_offsets(rows), counts
+
+        key = ("kpconv", self.radius, spacing, self.max_neighbors, tuple(rows))
+        return rulebook_into(grid, target, key, build)
+
+    def forward(  # type: ignore[override]
+        self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None
+    ) -> SparseGrid:
         if grid.num_channels != self.in_channels:
             raise ValueError(f"SparseKPConv: expected {self.in_channels} channels, got {grid.num_channels}")
-        dtype = grid.features.dtype
-        key = (
-            "kpconv",
-            geometry,
-            self.radius,
-            self.max_neighbors,
-            self.sigma,
-            self.num_kernel_points,
-            self.seed,
-            dtype,
+        target = grid if into is None else into
+        spacing = geometry.cell_size * grid.stride
+        rulebook, counts = self.rulebook(grid, geometry, into)
+        self.last_neighborhood = counts
+        self._report_truncation(counts, f"SparseKPConv(r={self.radius:g} m, cells of {spacing:g} m)")
+        rows, h = self.influences(spacing, grid.features.device, grid.features.dtype)  # h: [O', K]
+        weight = (h @ self.weight.reshape(self.num_kernel_points, -1)).view(
+            len(rows), self.in_channels, self.out_channels
         )
-
-        def build() -> tuple[Tensor, Tensor, Tensor | None]:
-            xy = geometry.cell_centres(grid.coords[:, 1:], grid.stride, dtype=dtype)
-            batch = grid.coords[:, 0]
-            nbr = self.neighbors(xy, batch, xy, batch)
-            h = self.influence(xy, xy, nbr)
-            if nbr.shape[0] == 0:
-                return nbr, h, None
-            # Drop what only adds zeros: neighbour columns that are shadow in every row (rows are
-            # padded at the end) and kernel points without influence (at strides whose cells are
-            # farther apart than the radius only the centre point remains).
-            columns = max(int((nbr < nbr.shape[0]).sum(1).max()), 1)
-            kernel_index = (h > 0).flatten(0, 1).any(0).nonzero().squeeze(1)
-            return nbr[:, :columns].contiguous(), h[:, :columns, kernel_index].contiguous(), kernel_index
-
-        neighbors, h, kernel_index = grid.cache.get(grid.coords, key, build)
-        return grid.replace_features(self.aggregate(grid.features, neighbors, h, kernel_index))
+        return target.replace_features(rulebook_conv(grid.features, weight, rulebook))

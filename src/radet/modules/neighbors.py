@@ -8,6 +8,8 @@ ever materialised.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 from torch import Tensor
 
@@ -18,44 +20,55 @@ from radet.modules.rulebook import kernel_offsets
 _BUCKET_MARGIN = 1.001
 
 
-def radius_neighbors(
+class RadiusPairs(NamedTuple):
+    """Every (query, support) pair within the radius, ordered by (query, distance, support index).
+
+    Attributes:
+        query: [P] int64 query index of each pair.
+        support: [P] int64 support index.
+        rank: [P] int64 position of the pair among its query's pairs (0 = nearest).
+        candidates: [Q] int64 pairs of each query.
+    """
+
+    query: Tensor
+    support: Tensor
+    rank: Tensor
+    candidates: Tensor
+
+
+def radius_pairs(
     query_xy: Tensor,
     query_batch: Tensor,
     support_xy: Tensor,
     support_batch: Tensor,
     radius: float,
-    max_neighbors: int,
-) -> Tensor:
-    """The nearest (at most ``max_neighbors``) supports within ``radius`` of each query.
+) -> RadiusPairs:
+    """All supports within ``radius`` of each query, as pairs (no cap, no padding).
 
     A support p is a neighbour of query q when both have the same batch index and
     ``||p - q||^2 <= radius^2`` (inclusive, computed in the inputs' dtype).
 
     Args:
-        query_xy: [Q, D] float positions (metres for the BEV users).
+        query_xy: [Q, D] float positions (metres for the BEV users), D = 2 or 3.
         query_batch: [Q] int batch index of each query.
         support_xy: [S, D] float positions.
         support_batch: [S] int batch index of each support.
         radius: search radius, > 0.
-        max_neighbors: columns of the result.
 
     Returns:
-        [Q, max_neighbors] int64 support indices ordered by increasing distance (ties: lower support
-        index first), padded with the shadow index S.
+        :class:`RadiusPairs`; memory O(Q + S + pairs), never O(Q * S).
     """
-    if radius <= 0 or max_neighbors < 1:
-        raise ValueError(
-            f"radius_neighbors: need radius > 0 and max_neighbors >= 1, got {radius}, {max_neighbors}"
-        )
+    if radius <= 0:
+        raise ValueError(f"radius_neighbors: need radius > 0, got {radius}")
     if query_xy.shape[1] != support_xy.shape[1] or query_xy.shape[1] not in (2, 3):
         raise ValueError(
             f"radius_neighbors: xy must be [N, 2] or [N, 3], got {query_xy.shape} / {support_xy.shape}"
         )
     device = query_xy.device
     n_q, n_s, dim = query_xy.shape[0], support_xy.shape[0], query_xy.shape[1]
-    out = torch.full((n_q, max_neighbors), n_s, dtype=torch.int64, device=device)
     if n_q == 0 or n_s == 0:
-        return out
+        empty = torch.zeros(0, dtype=torch.int64, device=device)
+        return RadiusPairs(empty, empty, empty, torch.zeros(n_q, dtype=torch.int64, device=device))
     all_xy = torch.cat([query_xy, support_xy]).double()
     if not bool(torch.isfinite(all_xy).all()):
         raise ValueError("radius_neighbors: non-finite point coordinates")
@@ -109,6 +122,32 @@ def radius_neighbors(
     per_query = torch.bincount(cand_q, minlength=n_q)
     first_of_query = (torch.cumsum(per_query, 0) - per_query).index_select(0, cand_q)
     rank = torch.arange(cand_q.numel(), device=device) - first_of_query
-    first = rank < max_neighbors
-    out[cand_q[first], rank[first]] = cand_s[first]
+    return RadiusPairs(cand_q, cand_s, rank, per_query)
+
+
+def radius_neighbors(
+    query_xy: Tensor,
+    query_batch: Tensor,
+    support_xy: Tensor,
+    support_batch: Tensor,
+    radius: float,
+    max_neighbors: int | None = None,
+) -> Tensor:
+    """The nearest (at most ``max_neighbors``; None: all) supports within ``radius`` of each query,
+    as a padded table (the pairs of :func:`radius_pairs`).
+
+    Returns:
+        [Q, N] int64 support indices ordered by increasing distance (ties: lower support index
+        first), padded with the shadow index S; N = ``max_neighbors``, or the largest neighbour
+        count (at least 1) when None.
+    """
+    if max_neighbors is not None and max_neighbors < 1:
+        raise ValueError(f"radius_neighbors: need max_neighbors >= 1 or None, got {max_neighbors}")
+    pairs = radius_pairs(query_xy, query_batch, support_xy, support_batch, radius)
+    n_q, n_s = query_xy.shape[0], support_xy.shape[0]
+    if max_neighbors is None:
+        max_neighbors = max(int(pairs.candidates.max()) if n_q else 0, 1)
+    out = torch.full((n_q, max_neighbors), n_s, dtype=torch.int64, device=query_xy.device)
+    first = pairs.rank < max_neighbors
+    out[pairs.query[first], pairs.rank[first]] = pairs.support[first]
     return out

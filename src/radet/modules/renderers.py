@@ -5,10 +5,11 @@ contain at least one point (``SparseGrid.from_points``), so renderers can be sum
 
 - :class:`SPP` (sparse PointPillars): each point is decorated with its offsets to the centre of
   its cell and to the mean of its cell's points, mapped by Linear + BN + ReLU, and max-pooled per cell.
-- :class:`SKPBEV` (sparse KPBEV): a KPConv at each occupied cell's centre over the raw points
+- :class:`SKPBEV` (sparse KPBEV): a KPConv at each occupied cell's centre over every raw point
   within ``radius`` (1.5 m, 15 kernel points), then BN + ReLU. Its input features are the point
-  features other than x, y plus a constant 1 (positions enter through the kernel geometry only,
-  as in KPConv; the constant lets the kernel count points).
+  features other than x, y (positions enter through the kernel geometry only, as in KPConv);
+  ``constant_feature=True`` adds a constant 1 (KPConv-PyTorch's usual first-layer input, which
+  lets the kernel count points): an opt-in extension, off in the paper configs.
 - :class:`MultiGridRenderer`: f = sum_k BN_k(f_k), the paper's multi-grid aggregation, written
   once for any list of renderers; SKPP is ``MultiGridRenderer([SPP(...), SKPBEV(...)])``
   (``conf/model/renderer/skpp.yaml``).
@@ -106,13 +107,19 @@ class SKPBEV(Renderer):
         radius: float = 1.5,
         num_kernel_points: int = 15,
         sigma: float | None = None,
-        max_neighbors: int = 32,
+        max_neighbors: int | None = None,
+        constant_feature: bool = False,
     ) -> None:
         super().__init__(point_features, grid, out_channels)
         self.feature_columns = [i for i, n in enumerate(self.point_features) if n not in ("x", "y")]
-        self.kpconv = KPConv(
-            len(self.feature_columns) + 1, out_channels, radius, num_kernel_points, sigma, max_neighbors
-        )
+        self.constant_feature = constant_feature
+        in_channels = len(self.feature_columns) + int(constant_feature)
+        if in_channels == 0:
+            raise ValueError(
+                f"SKPBEV: no input features: point_features {list(self.point_features)} hold only x, y; "
+                "add features or set constant_feature=true"
+            )
+        self.kpconv = KPConv(in_channels, out_channels, radius, num_kernel_points, sigma, max_neighbors)
         self.norm = nn.BatchNorm1d(out_channels)
 
     def render(
@@ -121,7 +128,9 @@ class SKPBEV(Renderer):
         keep = point_to_cell >= 0
         points, batch_index = points[keep], batch_index[keep]
         support_xy = points[:, [self.x_column, self.y_column]]
-        support_features = torch.cat([points[:, self.feature_columns], torch.ones_like(points[:, :1])], dim=1)
+        support_features = points[:, self.feature_columns]
+        if self.constant_feature:
+            support_features = torch.cat([support_features, torch.ones_like(points[:, :1])], dim=1)
         query_xy = self.grid.cell_centres(structure.coords[:, 1:], structure.stride, dtype=points.dtype)
         out = self.kpconv(query_xy, structure.coords[:, 0], support_xy, batch_index, support_features)
         if out.shape[0] > 0:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import torch
@@ -98,39 +98,60 @@ class RuleBookCache:
 class RuleBook:
     """Input/output site pairs of a sparse convolution, for each of its K kernel offsets.
 
-    Offsets are numbered ``k = u * kernel_size + v`` with (u, v) the row/column of the kernel, i.e.
-    the same order as a ``torch.nn.Conv2d`` weight ``[out, in, k, k]`` flattened over its last two dims.
+    For the square kernels of :func:`submanifold_rulebook` and :func:`strided_rulebook` offsets are
+    numbered ``k = u * kernel_size + v`` with (u, v) the row/column of the kernel, i.e. the same order
+    as a ``torch.nn.Conv2d`` weight ``[out, in, k, k]`` flattened over its last two dims; for
+    :func:`offset_rulebook` they are the rows of the offsets it was given.
 
     Attributes:
-        neighbors: [M_out, K] int64; input site feeding output site o through offset k, or
-            ``num_inputs`` (a shadow row with zero features) where there is none.
-        in_index: [P] int64 input site of each active pair, pairs grouped by offset.
+        in_index: [P] int64 input site of each active pair, pairs grouped by offset (and by
+            increasing output site within an offset).
         out_index: [P] int64 output site of each active pair.
         counts: number of pairs of each offset (python ints, K of them): offset k owns the slice
             ``sum(counts[:k]) : sum(counts[:k + 1])`` of ``in_index`` / ``out_index``.
         num_inputs: M_in.
+        num_outputs: M_out.
         identity_offset: an offset whose pairs are exactly (m, m) for every site, or None (the
             centre of a submanifold kernel: it needs no gather or scatter).
+        candidates: [M_out] int64 inputs inside each output's kernel footprint before a
+            ``max_per_output`` cap (:func:`offset_rulebook`), or None when nothing was capped.
     """
 
-    neighbors: Tensor
     in_index: Tensor
     out_index: Tensor
     counts: tuple[int, ...]
     num_inputs: int
+    num_outputs: int
     identity_offset: int | None = None
-
-    @property
-    def num_outputs(self) -> int:
-        return self.neighbors.shape[0]
+    candidates: Tensor | None = None
+    _table: list[Tensor] = field(default_factory=list, repr=False)
 
     @property
     def kernel_volume(self) -> int:
-        return self.neighbors.shape[1]
+        return len(self.counts)
 
     @property
     def num_pairs(self) -> int:
         return self.in_index.numel()
+
+    @property
+    def neighbors(self) -> Tensor:
+        """[M_out, K] int64: the input site feeding output o through offset k, or ``num_inputs``
+        (a shadow row with zero features) where there is none. Built from the pairs on first use."""
+        if not self._table:
+            table = torch.full(
+                (self.num_outputs, self.kernel_volume),
+                self.num_inputs,
+                dtype=torch.int64,
+                device=self.in_index.device,
+            )
+            k_idx = torch.repeat_interleave(
+                torch.arange(self.kernel_volume, device=self.in_index.device),
+                torch.tensor(self.counts, device=self.in_index.device),
+            )
+            table[self.out_index, k_idx] = self.in_index
+            self._table.append(table)
+        return self._table[0]
 
     def pairs(self, k: int) -> tuple[Tensor, Tensor]:
         """(in_index, out_index) of offset ``k``: two [P_k] int64 tensors."""
@@ -138,9 +159,61 @@ class RuleBook:
         stop = start + self.counts[k]
         return self.in_index[start:stop], self.out_index[start:stop]
 
+    def pairs_per_output(self) -> Tensor:
+        """[M_out] int64 number of pairs (inputs used) of each output site."""
+        return torch.bincount(self.out_index, minlength=self.num_outputs)
+
+    def select_offsets(self, keep: list[int]) -> RuleBook:
+        """The rule book of the offsets ``keep`` only (in that order; e.g. those with a non-zero weight)."""
+        if keep == list(range(self.kernel_volume)):
+            return self
+        starts = [0]
+        for n in self.counts:
+            starts.append(starts[-1] + n)
+        slices = [slice(starts[k], starts[k + 1]) for k in keep]
+        empty = self.in_index[:0]
+        in_index = torch.cat([self.in_index[s] for s in slices]) if slices else empty
+        out_index = torch.cat([self.out_index[s] for s in slices]) if slices else empty
+        identity = keep.index(self.identity_offset) if self.identity_offset in keep else None
+        return RuleBook(
+            in_index,
+            out_index,
+            tuple(self.counts[k] for k in keep),
+            self.num_inputs,
+            self.num_outputs,
+            identity,
+            self.candidates,
+        )
+
+    def restrict_inputs(self, mapping: Tensor, num_inputs: int) -> RuleBook:
+        """The pairs whose input is in a subset of the inputs, re-indexed into that subset.
+
+        Args:
+            mapping: [M_in] int64, the new index of every input, or >= ``num_inputs`` for the
+                inputs to drop (e.g. :func:`lookup_sorted` of the subset's keys).
+            num_inputs: size of the subset.
+        """
+        new_in = mapping.index_select(0, self.in_index)
+        keep = new_in < num_inputs
+        device = self.in_index.device
+        k_idx = torch.repeat_interleave(
+            torch.arange(self.kernel_volume, device=device), torch.tensor(self.counts, device=device)
+        )
+        counts = torch.bincount(k_idx[keep], minlength=self.kernel_volume).tolist()
+        return RuleBook(
+            new_in[keep],
+            self.out_index[keep],
+            tuple(counts),
+            num_inputs,
+            self.num_outputs,
+            None,
+            self.candidates,
+        )
+
     def tensors(self) -> list[Tensor]:
         """Every tensor the rule book holds (for memory accounting)."""
-        return [self.neighbors, self.in_index, self.out_index]
+        extra = [self.candidates] if self.candidates is not None else []
+        return [self.in_index, self.out_index, *extra, *self._table]
 
     @staticmethod
     def from_neighbors(neighbors: Tensor, num_inputs: int, identity_offset: int | None = None) -> RuleBook:
@@ -149,7 +222,16 @@ class RuleBook:
         k_idx, out_index = valid_t.nonzero(as_tuple=True)
         in_index = neighbors[out_index, k_idx]
         counts = torch.bincount(k_idx, minlength=neighbors.shape[1]).tolist()
-        return RuleBook(neighbors, in_index, out_index, tuple(counts), num_inputs, identity_offset)
+        return RuleBook(
+            in_index,
+            out_index,
+            tuple(counts),
+            num_inputs,
+            neighbors.shape[0],
+            identity_offset,
+            None,
+            [neighbors],
+        )
 
 
 def kernel_offsets(kernel_size: int, dilation: int = 1, device: torch.device | None = None) -> Tensor:
@@ -158,6 +240,238 @@ def kernel_offsets(kernel_size: int, dilation: int = 1, device: torch.device | N
     steps = (torch.arange(kernel_size, device=device) - r) * dilation
     du, dv = torch.meshgrid(steps, steps, indexing="ij")
     return torch.stack([du.reshape(-1), dv.reshape(-1)], dim=1)
+
+
+def disc_offsets(radius: float, cell_size: float, device: torch.device | None = None) -> Tensor:
+    """The lattice offsets of a disc: every (di, dj) with ``(di * s)^2 + (dj * s)^2 <= radius^2``.
+
+    Distances are those between cell centres, ``||(di, dj)|| * cell_size`` (metres), compared in
+    float64, the rim included. Ordered by distance, ties by (di, dj) lexicographically, which for a
+    fixed output site is the order of the input sites' keys (so "nearest first, ties by lower
+    input index", as :func:`~radet.modules.neighbors.radius_neighbors` orders point neighbours).
+
+    Args:
+        radius: disc radius (metres), > 0.
+        cell_size: lattice spacing (metres), > 0.
+
+    Returns:
+        [O, 2] int64, row 0 = (0, 0).
+    """
+    if radius <= 0 or cell_size <= 0:
+        raise ValueError(f"disc_offsets: need radius > 0 and cell_size > 0, got {radius}, {cell_size}")
+    n = int(math.floor(radius / cell_size)) + 1
+    steps = torch.arange(-n, n + 1, dtype=torch.int64)
+    di, dj = torch.meshgrid(steps, steps, indexing="ij")
+    off = torch.stack([di.reshape(-1), dj.reshape(-1)], 1)
+    d2 = (off.double() * cell_size).square().sum(1)
+    off = off[d2 <= radius * radius]
+    side = 2 * n + 1
+    order = torch.argsort(off.square().sum(1) * side * side + (off[:, 0] + n) * side + (off[:, 1] + n))
+    return off[order].to(device)
+
+
+#: Elements of the [offsets x sites] look-up done at once by :func:`offset_rulebook` (bounds its
+#: temporaries at a few hundred MB however many sites a batch holds).
+_LOOKUP_CHUNK = 1 << 23
+
+
+def _row_intervals(offsets: Tensor) -> tuple[Tensor, Tensor, Tensor] | None:
+    """(di [R], first dj [R], last dj [R]) if every row di of ``offsets`` is a contiguous run of dj
+    (a disc, a square kernel); None otherwise."""
+    di, dj = offsets[:, 0].contiguous(), offsets[:, 1].contiguous()
+    rows, row_of = torch.unique(di, return_inverse=True)
+    lo = torch.full_like(rows, torch.iinfo(torch.int64).max).scatter_reduce(0, row_of, dj, reduce="amin")
+    hi = torch.full_like(rows, torch.iinfo(torch.int64).min).scatter_reduce(0, row_of, dj, reduce="amax")
+    unique = torch.unique(di * (2 * int(dj.abs().max()) + 3) + dj).numel() == di.numel()
+    if not unique or int((hi - lo + 1).sum()) != di.numel():
+        return None
+    return rows, lo, hi
+
+
+def _interval_pairs(
+    base_coords: Tensor,
+    target_coords: Tensor,
+    target_keys: Tensor,
+    spatial_shape: tuple[int, int],
+    rows: Tensor,
+    first: Tensor,
+    last: Tensor,
+) -> tuple[Tensor, Tensor]:
+    """All (base, target) pairs with target - base in the offset set given by row intervals.
+
+    For each base site and each kernel row di, the targets of row i + di with j + first <= j' <=
+    j + last form one run of the sorted keys: two ``torch.searchsorted`` per (site, row) give it
+    (2 R look-ups a site instead of one per offset), and the runs expand into pairs. Rows and columns
+    are bounded explicitly, so no shift wraps into another row or sample.
+
+    Returns:
+        (base index [P], target index [P], (di, dj) = target - base [P, 2]) ordered by kernel row,
+        then base site.
+    """
+    h, w = spatial_shape
+    b, i, j = base_coords[:, 0], base_coords[:, 1], base_coords[:, 2]
+    qi = i[None, :] + rows[:, None]  # [R, M]
+    row_key = (b[None, :] * h + qi) * w
+    start = (j[None, :] + first[:, None]).clamp(0, w)
+    stop = (j[None, :] + last[:, None] + 1).clamp(0, w)
+    lo = torch.searchsorted(target_keys, row_key + start)
+    count = torch.searchsorted(target_keys, row_key + stop) - lo
+    count = count.masked_fill_((qi < 0) | (qi >= h) | (stop <= start), 0).view(-1)
+    total = int(count.sum())
+    device = base_coords.device
+    segment = torch.repeat_interleave(torch.arange(count.numel(), device=device), count)
+    first_of_segment = (torch.cumsum(count, 0) - count).index_select(0, segment)
+    target = torch.arange(total, device=device) - first_of_segment + lo.view(-1).index_select(0, segment)
+    row_id = segment.div(base_coords.shape[0], rounding_mode="floor")
+    base = segment - row_id * base_coords.shape[0]
+    dj = target_coords[:, 2].index_select(0, target) - j.index_select(0, base)
+    return base, target, torch.stack([rows.index_select(0, row_id), dj], 1)
+
+
+def offset_rulebook(
+    in_coords: Tensor,
+    out_coords: Tensor,
+    spatial_shape: tuple[int, int],
+    offsets: Tensor,
+    identity: bool = False,
+    max_per_output: int | None = None,
+) -> RuleBook:
+    """Rule book of "output site o reads input site o + d_k" for a list of offsets d_k.
+
+    The input and output structures live on the same grid; they may differ (e.g. the sites active
+    before voxel padding as inputs, the padded sites as outputs). Equals a dense correlation
+    ``out(o) = sum_k W_k^T f(o + d_k)`` with f zero outside ``in_coords``, read at ``out_coords``.
+
+    Look-ups are ``torch.searchsorted`` into sorted linear keys, from whichever side has fewer
+    sites: for offset sets whose rows are runs of columns (discs, square kernels) two per site and
+    kernel row (:func:`_interval_pairs`), otherwise one per site and offset (shifted keys).
+
+    Args:
+        in_coords: [M_in, 3] int64 (batch, i, j), sorted by linear key.
+        out_coords: [M_out, 3] int64, sorted by linear key.
+        spatial_shape: (H, W).
+        offsets: [K, 2] int64 (di, dj), distinct.
+        identity: the caller asserts ``in_coords is out_coords`` and offsets hold (0, 0): that
+            offset becomes the rule book's ``identity_offset``.
+        max_per_output: keep, per output, only the inputs of its first ``max_per_output`` offsets
+            that have one (offsets in the given order, e.g. nearest first); the uncapped number of
+            inputs of every output is kept in ``candidates``. None: keep all.
+
+    Returns:
+        the rule book (pairs grouped by offset); its memory is O(pairs), never O(H * W).
+    """
+    if offsets.dim() != 2 or offsets.shape[1] != 2:
+        raise ValueError(f"offset_rulebook: offsets must be [K, 2], got {tuple(offsets.shape)}")
+    if max_per_output is not None and max_per_output < 1:
+        raise ValueError(f"offset_rulebook: max_per_output must be >= 1 or None, got {max_per_output}")
+    offsets = offsets.to(out_coords.device)
+    intervals = _row_intervals(offsets) if max_per_output is None and offsets.numel() else None
+    if intervals is None:
+        return _shifted_key_rulebook(in_coords, out_coords, spatial_shape, offsets, identity, max_per_output)
+    m_in, m_out, n_off = in_coords.shape[0], out_coords.shape[0], offsets.shape[0]
+    if m_in < m_out:  # from the inputs: outputs o = s - d, the mirrored offsets
+        rows, first, last = intervals
+        mirrored = (-rows.flip(0), -last.flip(0), -first.flip(0))
+        s_idx, o_idx, minus_d = _interval_pairs(
+            in_coords, out_coords, linear_keys(out_coords, spatial_shape), spatial_shape, *mirrored
+        )
+        d = -minus_d
+    else:
+        o_idx, s_idx, d = _interval_pairs(
+            out_coords, in_coords, linear_keys(in_coords, spatial_shape), spatial_shape, *intervals
+        )
+    # The offset of each pair (input - output), then the pairs grouped by offset.
+    lo = offsets.min(0).values
+    width = int(offsets[:, 1].max() - lo[1]) + 1
+    table = torch.full(
+        ((int(offsets[:, 0].max() - lo[0]) + 1) * width,), -1, dtype=torch.int64, device=offsets.device
+    )
+    table[(offsets[:, 0] - lo[0]) * width + offsets[:, 1] - lo[1]] = torch.arange(
+        n_off, device=offsets.device
+    )
+    k_idx = table.index_select(0, (d[:, 0] - lo[0]) * width + d[:, 1] - lo[1])
+    small = torch.int32 if n_off < 2**31 else torch.int64
+    order = torch.sort(k_idx.to(small), stable=True).indices
+    counts = tuple(torch.bincount(k_idx, minlength=n_off).tolist())
+    identity_offset = None
+    if identity:
+        centre = ((offsets[:, 0] == 0) & (offsets[:, 1] == 0)).nonzero()
+        identity_offset = int(centre[0, 0]) if centre.numel() else None
+    return RuleBook(
+        s_idx.index_select(0, order), o_idx.index_select(0, order), counts, m_in, m_out, identity_offset
+    )
+
+
+def _shifted_key_rulebook(
+    in_coords: Tensor,
+    out_coords: Tensor,
+    spatial_shape: tuple[int, int],
+    offsets: Tensor,
+    identity: bool = False,
+    max_per_output: int | None = None,
+) -> RuleBook:
+    """:func:`offset_rulebook` by shifted keys: one look-up per site and offset (any offsets, caps)."""
+    if offsets.dim() != 2 or offsets.shape[1] != 2:
+        raise ValueError(f"offset_rulebook: offsets must be [K, 2], got {tuple(offsets.shape)}")
+    if max_per_output is not None and max_per_output < 1:
+        raise ValueError(f"offset_rulebook: max_per_output must be >= 1 or None, got {max_per_output}")
+    device = out_coords.device
+    offsets = offsets.to(device)
+    m_in, m_out, n_off = in_coords.shape[0], out_coords.shape[0], offsets.shape[0]
+    in_keys = linear_keys(in_coords, spatial_shape)
+    out_keys = in_keys if identity else linear_keys(out_coords, spatial_shape)
+    shift = offsets[:, 0] * spatial_shape[1] + offsets[:, 1]  # key(o + d) - key(o), without wrap
+    # Search from the smaller side (the rank of a cap needs the outputs' side).
+    from_inputs = m_in < m_out and max_per_output is None
+    base, target, sign = (in_keys, out_keys, -1) if from_inputs else (out_keys, in_keys, 1)
+    n_base, n_target = base.numel(), target.numel()
+    target_ext = torch.cat([target, target.new_full((1,), -1)])  # -1 matches no key: no clamp needed
+    chunk = max(1, _LOOKUP_CHUNK // max(n_base, 1))
+    seen = torch.zeros(m_out, dtype=torch.int64, device=device)  # inputs found so far per output
+    ins, outs, ks = [], [], []
+    for k0 in range(0, n_off, chunk):
+        query = base[None, :] + sign * shift[k0 : k0 + chunk, None]  # [k, n_base], each row sorted
+        pos = torch.searchsorted(target, query)
+        found = target_ext[pos] == query
+        if max_per_output is not None:  # base = outputs: rank among the offsets in order
+            # wrapped shifts must not take a rank: check the bounds here, not on the pairs
+            qi = out_coords[:, 1] + offsets[k0 : k0 + chunk, 0:1]
+            qj = out_coords[:, 2] + offsets[k0 : k0 + chunk, 1:2]
+            found &= (qi >= 0) & (qi < spatial_shape[0]) & (qj >= 0) & (qj < spatial_shape[1])
+            rank = torch.cumsum(found, 0) + seen
+            seen = rank[-1] if rank.shape[0] else seen
+            found &= rank <= max_per_output
+        flat = found.view(-1).nonzero().squeeze(1)
+        hit = pos.view(-1).index_select(0, flat)
+        k_idx = flat.div(n_base, rounding_mode="floor")
+        base_idx = flat - k_idx * n_base
+        in_idx, out_idx = (base_idx, hit) if from_inputs else (hit, base_idx)
+        ins.append(in_idx)
+        outs.append(out_idx)
+        ks.append(k_idx + k0)
+    in_index, out_index, k_all = torch.cat(ins), torch.cat(outs), torch.cat(ks)
+    if n_target and n_base:
+        # Reject shifts that left the grid: the site found must sit at exactly (i + di, j + dj).
+        d = in_coords.index_select(0, in_index) - out_coords.index_select(0, out_index)
+        off = offsets.index_select(0, k_all)
+        ok = (d[:, 0] == 0) & (d[:, 1] == off[:, 0]) & (d[:, 2] == off[:, 1])
+        if not bool(ok.all()):
+            keep = ok.nonzero().squeeze(1)
+            in_index, out_index, k_all = in_index[keep], out_index[keep], k_all[keep]
+    counts = tuple(torch.bincount(k_all, minlength=n_off).tolist())
+    identity_offset = None
+    if identity:
+        centre = ((offsets[:, 0] == 0) & (offsets[:, 1] == 0)).nonzero()
+        identity_offset = int(centre[0, 0]) if centre.numel() else None
+    return RuleBook(
+        in_index,
+        out_index,
+        counts,
+        m_in,
+        m_out,
+        identity_offset,
+        seen if max_per_output is not None else None,
+    )
 
 
 def submanifold_rulebook(
@@ -176,15 +490,8 @@ def submanifold_rulebook(
     """
     if kernel_size % 2 != 1:
         raise ValueError(f"submanifold convolution needs an odd kernel_size, got {kernel_size}")
-    h, w = spatial_shape
-    keys = linear_keys(coords, spatial_shape)
-    off = kernel_offsets(kernel_size, dilation, coords.device)  # [K, 2]
-    qi = coords[:, 1:2] + off[:, 0]  # [M, K]
-    qj = coords[:, 2:3] + off[:, 1]
-    inside = (qi >= 0) & (qi < h) & (qj >= 0) & (qj < w)
-    qkeys = (coords[:, 0:1] * h + qi) * w + qj
-    neighbors = lookup_sorted(keys, qkeys, inside)
-    return RuleBook.from_neighbors(neighbors, coords.shape[0], identity_offset=off.shape[0] // 2)
+    off = kernel_offsets(kernel_size, dilation, coords.device)
+    return offset_rulebook(coords, coords, spatial_shape, off, identity=True)
 
 
 def strided_output_shape(spatial_shape: tuple[int, int], stride: int) -> tuple[int, int]:

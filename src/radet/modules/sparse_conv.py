@@ -8,6 +8,7 @@ the grid's i axis), and initialised the same way, so a layer's weight can be han
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import torch
 from torch import Tensor, nn
@@ -15,6 +16,8 @@ from torch import Tensor, nn
 from radet.modules.rulebook import (
     RuleBook,
     RuleBookCache,
+    kernel_offsets,
+    offset_rulebook,
     strided_output_shape,
     strided_rulebook,
     submanifold_rulebook,
@@ -25,6 +28,10 @@ from radet.modules.sparse_grid import SparseGrid
 # ones; below it the per-offset pairs win by skipping the empty slots (CPU, 32 -> 64 channels:
 # pairs 1.5x faster at fill 0.4 (raw radar cells), table 1.35x faster at 0.87 (after voxel padding)).
 _TABLE_DENSITY = 0.55
+# ... but only for small kernels: the table of a many-offset kernel (a KPConv disc of 45 or 177
+# offsets) is a [M_out, K * C_in] gather of tens of MB, slower than the pairs at any fill
+# (CPU, stride-2 DPVC KPConv, 45 offsets at fill 0.62: table 46 ms, pairs 25 ms).
+_TABLE_MAX_VOLUME = 27
 
 
 def rulebook_conv(
@@ -51,7 +58,8 @@ def rulebook_conv(
     k, c_in, c_out = weight.shape
     m_out = rulebook.num_outputs
     if algorithm == "auto":
-        algorithm = "table" if m_out and rulebook.num_pairs >= _TABLE_DENSITY * m_out * k else "pairs"
+        dense = m_out and rulebook.num_pairs >= _TABLE_DENSITY * m_out * k
+        algorithm = "table" if dense and k <= _TABLE_MAX_VOLUME else "pairs"
     elif algorithm not in ("table", "pairs"):
         raise ValueError(f"rulebook_conv: unknown algorithm {algorithm!r}")
     if algorithm == "table":
@@ -71,6 +79,34 @@ def rulebook_conv(
     if bias is not None:
         out = out + bias
     return out
+
+
+def rulebook_into(
+    source: SparseGrid, target: SparseGrid, key: tuple, build: Callable[[], RuleBook]
+) -> RuleBook:
+    """A rule book from ``source``'s sites to ``target``'s (same grid), memoised on ``target``.
+
+    For layers that read a sub-structure of their output structure, e.g. the sites active before
+    voxel padding (every padded site holds zeros, so reading only the others gives the same result
+    for less). ``build()`` makes the rule book; the entry also holds ``source.coords`` so that its
+    ``id`` cannot be reused by another tensor while the entry lives.
+    """
+    if (
+        source.spatial_shape != target.spatial_shape
+        or source.stride != target.stride
+        or source.batch_size != target.batch_size
+    ):
+        raise ValueError(
+            f"rule book from grid {source.spatial_shape} (stride {source.stride}, batch {source.batch_size}) "
+            f"into grid {target.spatial_shape} (stride {target.stride}, batch {target.batch_size}): "
+            "they must share shape, stride and batch size"
+        )
+    if source.coords is target.coords:
+        return target.cache.get(target.coords, key, build)
+    _, rulebook = target.cache.get(
+        target.coords, (*key, "from", id(source.coords)), lambda: (source.coords, build())
+    )
+    return rulebook
 
 
 class _ConvBase(nn.Module):
@@ -109,6 +145,11 @@ class SubMConv2d(_ConvBase):
     Equals ``F.conv2d(grid.dense(), weight, bias, padding=dilation * (k // 2), dilation=dilation)``
     read at the active sites. The rule book is built once per structure and shared by all layers
     with the same kernel size and dilation.
+
+    ``forward(grid, into=padded)`` computes the same convolution on the structure of ``padded`` (a
+    superset of ``grid``'s sites, same grid) with the features of ``grid`` and zeros at the other
+    sites, gathering only from ``grid``'s sites: equal to ``forward(padded)`` when ``padded`` holds
+    zeros at its new sites (as after :func:`~radet.modules.sparse_ops.voxel_padding`), and cheaper.
     """
 
     def __init__(
@@ -119,18 +160,32 @@ class SubMConv2d(_ConvBase):
         self.dilation = dilation
         super().__init__(in_channels, out_channels, kernel_size, bias)
 
-    def rulebook(self, grid: SparseGrid) -> RuleBook:
-        return grid.cache.get(
-            grid.coords,
+    def rulebook(self, grid: SparseGrid, into: SparseGrid | None = None) -> RuleBook:
+        """The rule book from ``grid``'s sites to ``into``'s (default: ``grid``'s own)."""
+        into = grid if into is None else into
+        offsets = lambda: kernel_offsets(self.kernel_size, self.dilation, grid.coords.device)  # noqa: E731
+        if into.coords is grid.coords:
+            return grid.cache.get(
+                grid.coords,
+                ("subm", self.kernel_size, self.dilation),
+                lambda: submanifold_rulebook(
+                    grid.coords, grid.spatial_shape, self.kernel_size, self.dilation
+                ),
+            )
+        return rulebook_into(
+            grid,
+            into,
             ("subm", self.kernel_size, self.dilation),
-            lambda: submanifold_rulebook(grid.coords, grid.spatial_shape, self.kernel_size, self.dilation),
+            lambda: offset_rulebook(grid.coords, into.coords, grid.spatial_shape, offsets()),
         )
 
-    def forward(self, grid: SparseGrid) -> SparseGrid:
-        """grid: features [M, C_in] -> same structure, features [M, C_out]."""
+    def forward(self, grid: SparseGrid, into: SparseGrid | None = None) -> SparseGrid:
+        """grid: features [M, C_in] -> features [M, C_out] on the same structure, or [M', C_out] on
+        ``into``'s structure (see the class docstring)."""
         self._check(grid)
-        out = rulebook_conv(grid.features, self.gemm_weight(), self.rulebook(grid), self.bias)
-        return grid.replace_features(out)
+        target = grid if into is None else into
+        out = rulebook_conv(grid.features, self.gemm_weight(), self.rulebook(grid, into), self.bias)
+        return target.replace_features(out)
 
 
 class SparseConv2d(_ConvBase):
