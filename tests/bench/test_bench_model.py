@@ -95,3 +95,55 @@ def test_paper_ratios_and_sample_choice() -> None:
     assert papers["DPVCN/SSCN (SPP)"] == pytest.approx(61.92 / 31.98, abs=1e-3)
     assert choose_samples(40, 1) == [0] and choose_samples(40, 3) == [0, 20, 39]
     assert choose_samples(5, 0) == list(range(5)) and choose_samples(5, 9) == list(range(5))
+
+
+def test_neighbour_tables_and_baseline_rows(tiny_root: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Every DPVC KPConv uses its whole radius by default (brute-force count on the frame); a capped
+    baseline, timed in the same run, truncates and says so."""
+    import torch
+
+    from radet.bench.model import load_frames
+    from radet.modules.sparse import BEVGrid, SparseGrid, voxel_padding
+
+    tiny = [
+        "model.backbone.channels=[8,8,8]",
+        "model.backbone.fpn_channels=8",
+        "model.head.hidden_channels=8",
+    ]
+    argv = ["--root", str(tiny_root), "--samples", "1", "--repeats", "1", "--warmup", "0", "--threads", "1"]
+    argv += ["--variants", "skpbev_dpvcn", "--profile", "none", "--memory-frames", "0"]
+    argv += ["--overrides", *tiny, "model.head.score_threshold=0.3"]
+    argv += [
+        "--baseline-overrides",
+        "++model.backbone.block_options.max_neighbors=4",
+        "--baseline-label",
+        "cap4",
+    ]
+    assert main(argv) == 0
+    report = capsys.readouterr().out
+    assert re.search(r"^skpbev_dpvcn \[cap4\]\s+\d", report, re.MULTILINE), report
+    assert re.search(
+        rf"^ratio skpbev_dpvcn / skpbev_dpvcn \[cap4\]: latency {NUMBER}, fwd {NUMBER}$", report, re.M
+    )
+
+    def layer_row(variant: str, layer: str) -> list[str]:
+        section = report[report.index(f"neighbourhoods of {variant}'s KPConvs") :]
+        row = re.search(rf"^  {re.escape(layer)}\s+(.+)$", section, re.MULTILINE)
+        assert row, section
+        return row.group(1).split()
+
+    # radius, cell, disc, cap, mean, max, within r, truncated
+    full = layer_row("skpbev_dpvcn", "block 0 KPConv 2")
+    assert full[:4] == ["3.75", "0.50", "177", "none"] and full[7] == "0.0%"
+    frame = load_frames(tiny_root, "v1.0-mini", "mini_val", 1, torch.device("cpu"), tiny_root / "cache")[0]
+    geometry = BEVGrid()
+    padded = voxel_padding(SparseGrid.from_points(frame.points[:, :2], frame.batch_index, geometry, 1).grid)
+    centres = geometry.cell_centres(padded.coords[:, 1:], dtype=torch.float64)
+    within = ((centres[:, None] - centres[None]).square().sum(-1) <= 3.75**2).sum(1).double()
+    assert float(full[4]) == pytest.approx(float(within.mean()), abs=0.05)
+    assert int(full[5]) == int(within.max()) and float(full[6]) == float(full[4])
+    capped = layer_row("skpbev_dpvcn [cap4]", "block 0 KPConv 2")
+    assert capped[3] == "4" and int(capped[5]) <= 4 and float(capped[7].rstrip("%")) > 50
+    assert float(capped[6]) == pytest.approx(float(full[6]), abs=0.05)  # same neighbourhoods, cut
+    renderer = layer_row("skpbev_dpvcn", "renderer KPConv")  # SKPBEV: every point within 1.5 m
+    assert renderer[0] == "1.50" and renderer[3] == "none" and renderer[7] == "0.0%"

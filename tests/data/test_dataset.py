@@ -159,9 +159,9 @@ def test_bad_radar_files_error_or_counted_skip(damaged_root: Path) -> None:
 def test_samples_without_points_in_range(damaged_root: Path) -> None:
     far_away = (1000.0, 1000.0, 1001.0, 1001.0)
     kept = NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val", point_range=far_away)[0]
-    assert kept["points"].shape == (0, 5) and kept["points"].dtype == np.float32
+    assert kept["points"].shape == (0, 4) and kept["points"].dtype == np.float32  # x, y, v_r, rcs
     batch = collate_samples([kept])
-    assert batch.points.shape == (0, 5) and batch.batch_size == 1
+    assert batch.points.shape == (0, 4) and batch.batch_size == 1
     with pytest.raises(EmptySampleError, match=kept["sample_token"]):
         NuScenesRadarDataset(damaged_root, "v1.0-mini", "mini_val", point_range=far_away, on_empty="error")[0]
     skipping = NuScenesRadarDataset(

@@ -20,7 +20,8 @@ TINY = ["model.backbone.channels=[8,8,8]", "model.backbone.fpn_channels=8", "mod
 def compose_module(overrides: list[str]):
     with initialize_config_dir(config_dir=str(config_dir()), version_base="1.3"):
         return compose(
-            config_name="train", overrides=["model=spp_sscn", "paths.data_dir=/nonexistent", *TINY, *overrides]
+            config_name="train",
+            overrides=["model=spp_sscn", "paths.data_dir=/nonexistent", *TINY, *overrides],
         )
 
 

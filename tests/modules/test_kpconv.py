@@ -308,3 +308,29 @@ def test_sparse_kpconv_rulebook_is_shared_and_memoised() -> None:
     padded = voxel_padding(grid)
     a(padded, GEOMETRY)
     assert len(padded.cache) >= 1 and padded.cache is not grid.cache
+
+
+def test_sparse_kpconv_backward_keeps_the_features_not_the_gathered_pairs() -> None:
+    """A 177-offset disc gathers each input ~dozens of times; autograd must not keep those copies."""
+    geometry = BEVGrid(x_min=-10, x_max=10, y_min=-10, y_max=10, cell_size=0.5)
+    gen = torch.Generator().manual_seed(0)
+    occ = torch.rand(1, 40, 40, generator=gen) < 0.4
+    coords = occ.nonzero()
+    feats = torch.randn(len(coords), 16, generator=gen, requires_grad=True)
+    grid = SparseGrid(feats, coords, (40, 40), 1, 1)
+    conv = SparseKPConv(16, 16, radius=3.75)
+    saved: list[int] = []
+
+    def pack(t: torch.Tensor) -> torch.Tensor:
+        saved.append(t.numel())
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        out = conv(grid, geometry)
+    rulebook, _ = conv.rulebook(grid, geometry)
+    assert rulebook.num_pairs > 40 * len(coords)  # each input is read over 40 times
+    bound = 2 * feats.numel() + 2 * rulebook.kernel_volume * 16 * 16  # features, W' = h @ W, factors
+    assert sum(saved) <= bound
+    assert rulebook.num_pairs * 16 > 2 * bound  # what keeping the gathered inputs would take
+    out.features.sum().backward()
+    assert feats.grad is not None and conv.weight.grad is not None

@@ -363,3 +363,23 @@ def test_empty_grid_through_every_op() -> None:
     assert SparseConv2d(4, 3)(empty).features.shape == (0, 3)
     assert voxel_padding(empty).num_sites == 0 and SparseMaxPool2d()(empty).num_sites == 0
     assert empty.dense().shape == (2, 4, 6, 6) and empty.dense().abs().sum() == 0
+
+
+def test_pairs_conv_under_bf16_autocast_matches_float32() -> None:
+    """Mixed precision: bf16 products, float32 sums; gradients reach float32 features and weights."""
+    grid = random_grid(seed=21, dtype=torch.float32, channels=8)
+    conv = SubMConv2d(8, 6, 5, bias=False)
+    rb = conv.rulebook(grid)
+    feats = grid.features.clone().requires_grad_()
+    reference = sparse_conv.rulebook_conv(feats, conv.gemm_weight(), rb, algorithm="pairs")
+    (reference * 2).sum().backward()
+    expected_grads = feats.grad.clone(), conv.weight.grad.clone()
+    feats.grad = conv.weight.grad = None
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        out = sparse_conv.rulebook_conv(feats, conv.gemm_weight(), rb, algorithm="pairs")
+    assert out.dtype == torch.bfloat16
+    (out.float() * 2).sum().backward()
+    assert feats.grad.dtype == torch.float32 and conv.weight.grad.dtype == torch.float32
+    torch.testing.assert_close(out.float(), reference, rtol=3e-2, atol=3e-2)
+    torch.testing.assert_close(feats.grad, expected_grads[0], rtol=3e-2, atol=3e-2)
+    torch.testing.assert_close(conv.weight.grad, expected_grads[1], rtol=3e-2, atol=6e-2)

@@ -370,6 +370,7 @@ def run(root: Path, version: str, split: str, n_samples: int, repeats: int, nswe
         nsweeps=nsweeps,
         cache_dir=cache_dir,
         point_range=(-math.inf, -math.inf, math.inf, math.inf),
+        point_features=("x", "y", "v_r", "rcs", "dt"),  # dt is compared with the devkit's sweep lags
     )
     ok = sanity_check(ours_full, nusc, samples, nsweeps)
     index_memory_report(root, version, nsweeps, cache_dir)

@@ -31,6 +31,17 @@ branch, the KPConv branch and its two KPConvs, the first of which also builds th
 and influences, and the rest = voxel padding + sum --, the pooling, the FPN neck, the head and
 decode), and with ``--top-ops K`` the K ops with the most self CPU time (``torch.profiler``).
 
+Neighbourhoods: for every KPConv of the variants (SKPBEV's, and the two of each DPVC block), the
+supports each query aggregates over all frames -- mean, max, the mean number within the radius
+and the share of truncated neighbourhoods (0 unless ``max_neighbors`` is set). The first KPConv of
+a DPVC block reads only the sites active before voxel padding, so its counts are those.
+
+``--baseline-overrides O [O ...]`` (label ``--baseline-label``) also builds every variant with
+those Hydra overrides and times both in the same interleaved passes: the table gets a row
+``<variant> [<label>]`` each, and the after / before latency ratio is printed per variant. E.g.
+the settings before the whole-radius KPConv: ``++model.backbone.block_options.max_neighbors=16
+++model.backbone.block_options.skip_padding_zeros=false model.backbone.fpn_layers=1``.
+
 Without ``--root`` a synthetic dataset (``--generate-scenes`` x ``--generate-duration`` s) is
 generated into a temporary folder and removed at the end; the index cache always goes to a
 temporary folder, so a real dataset root may be read-only.
@@ -382,7 +393,7 @@ def module_profile(
             rows += [
                 ("  voxel branch (2 x SubMConv)", med(f"block{k}.voxel"), ""),
                 ("  KPConv branch", med(f"block{k}.kpconv"), ""),
-                ("    KPConv 1 (+ neighbours, influences)", med(f"block{k}.kpconv0"), ""),
+                ("    KPConv 1 (unpadded sites; + rule book)", med(f"block{k}.kpconv0"), ""),
                 ("    KPConv 2", med(f"block{k}.kpconv1"), ""),
                 ("  voxel padding + sum", rest, ""),
             ]
@@ -406,6 +417,101 @@ def top_ops(model: nn.Module, frames: Sequence[Frame], device: torch.device, k: 
             run_frame(model, frame, sync)
     sort = "self_cuda_time_total" if device.type == "cuda" else "self_cpu_time_total"
     return prof.key_averages().table(sort_by=sort, row_limit=k)
+
+
+# ------------------------------------------------------------------------------------------------ neighbourhoods
+def kpconv_layers(model: nn.Module) -> dict[str, nn.Module]:
+    """The KPConvs of a detector by label: SKPBEV's, then those of each DPVC block."""
+    from radet.modules.kpconv import KPConv
+
+    layers: dict[str, nn.Module] = {}
+    renderer_kpconvs = [m for m in model.renderer.modules() if isinstance(m, KPConv)]
+    for j, module in enumerate(renderer_kpconvs):
+        layers["renderer KPConv" + (f" {j + 1}" if len(renderer_kpconvs) > 1 else "")] = module
+    backbone = model.backbone
+    for k, block in enumerate(getattr(backbone, "blocks", [])):
+        branch = getattr(block, "point_branch", None)
+        if branch is not None:
+            for j, conv in enumerate(branch.convs):
+                layers[f"block {k} KPConv {j + 1}"] = conv
+    return layers
+
+
+@dataclass
+class NeighborhoodStats:
+    """Neighbour counts of one KPConv layer summed over frames."""
+
+    stride: int = 1
+    queries: int = 0
+    used: int = 0
+    within: int = 0
+    largest: int = 0
+    truncated: int = 0
+
+    def add(self, counts) -> None:
+        self.queries += counts.used.numel()
+        self.used += int(counts.used.sum())
+        self.within += int(counts.within_radius.sum())
+        self.largest = max(self.largest, int(counts.used.max()) if counts.used.numel() else 0)
+        self.truncated += int((counts.within_radius > counts.used).sum())
+
+
+@torch.no_grad()
+def neighborhood_stats(model: nn.Module, frames: Sequence[Frame]) -> dict[str, NeighborhoodStats]:
+    """One pass over the frames, reading each KPConv's ``last_neighborhood`` after every frame."""
+    layers = kpconv_layers(model)
+    stats = {name: NeighborhoodStats() for name in layers}
+    strides: dict[str, int] = {}
+    hooks = [
+        layer.register_forward_hook(
+            lambda module, inputs, output, name=name: strides.__setitem__(name, getattr(output, "stride", 1))
+        )
+        for name, layer in layers.items()
+    ]
+    try:
+        for frame in frames:
+            model(frame.points, frame.batch_index, 1)
+            for name, layer in layers.items():
+                if layer.last_neighborhood is not None:
+                    stats[name].add(layer.last_neighborhood)
+                    stats[name].stride = strides.get(name, 1)
+    finally:
+        for hook in hooks:
+            hook.remove()
+    return stats
+
+
+def print_neighborhoods(name: str, model: nn.Module, stats: dict[str, NeighborhoodStats], geometry) -> None:
+    """The neighbour table of one variant."""
+    from radet.modules.kpconv import SparseKPConv
+    from radet.modules.rulebook import disc_offsets
+
+    layers = kpconv_layers(model)
+    print(
+        f"\nneighbourhoods of {name}'s KPConvs (per query, all frames; cap = max_neighbors, none = every"
+        " support within the radius):"
+    )
+    print(
+        f"  {'layer':<26}{'radius m':>9}{'cell m':>8}{'disc':>6}{'cap':>6}{'mean':>8}{'max':>6}"
+        f"{'within r':>10}{'truncated':>11}"
+    )
+    for label, st in stats.items():
+        layer = layers[label]
+        lattice = isinstance(layer, SparseKPConv)
+        cell = geometry.cell_size * st.stride if lattice else math.nan
+        disc = len(disc_offsets(layer.radius, cell)) if lattice else math.nan
+        cap = layer.max_neighbors if layer.max_neighbors is not None else "none"
+        mean = st.used / st.queries if st.queries else math.nan
+        within = st.within / st.queries if st.queries else math.nan
+        share = st.truncated / st.queries if st.queries else math.nan
+        print(
+            f"  {label:<26}{layer.radius:>9.2f}{cell:>8.2f}{disc:>6.0f}{cap!s:>6}{mean:>8.1f}{st.largest:>6d}"
+            f"{within:>10.1f}{share:>11.1%}"
+        )
+    print(
+        "  (disc = lattice offsets within the radius; KPConv 1 of a DPVC block reads the unpadded sites only;"
+        " renderer: raw points within the radius of each cell centre)"
+    )
 
 
 # ------------------------------------------------------------------------------------------------ report
@@ -435,12 +541,14 @@ def table_row(s: VariantStats, points: float) -> list[float]:
 
 def print_table(stats: dict[str, VariantStats], frames: Sequence[Frame]) -> None:
     """The per-variant table (times in ms: medians over frames x repeats)."""
-    print(f"{'variant':<13}" + "".join(f"{h:>{w}}" for h, w, _ in COLUMNS))
+    width = max(13, *(len(name) + 1 for name in stats))
+    print(f"{'variant':<{width}}" + "".join(f"{h:>{w}}" for h, w, _ in COLUMNS))
     points = statistics.fmean(f.num_points for f in frames)
     for name, s in stats.items():
         values = table_row(s, points)
         print(
-            f"{name:<13}" + "".join(f"{v:>{w}{fmt}}" for v, (_, w, fmt) in zip(values, COLUMNS, strict=True))
+            f"{name:<{width}}"
+            + "".join(f"{v:>{w}{fmt}}" for v, (_, w, fmt) in zip(values, COLUMNS, strict=True))
         )
     print(
         "(wMiB = weights; ms per frame, medians over frames x repeats; latency = fwd + decode, fwd ="
@@ -448,6 +556,19 @@ def print_table(stats: dict[str, VariantStats], frames: Sequence[Frame]) -> None
         " cells (renderer output sites), dets and cand (NMS candidates) are means per frame; peak = tensor"
         " memory of one frame over what was live before, see the module docstring)"
     )
+
+
+def print_baseline_ratios(stats: dict[str, VariantStats], label: str) -> None:
+    """Per variant: latency with the configs / with the baseline overrides, same run."""
+    print(f"\nagainst [{label}] (this run, medians; < 1: faster than the baseline):")
+    for name, s in stats.items():
+        base = stats.get(f"{name} [{label}]")
+        if base is None or name.endswith("]"):
+            continue
+        print(
+            f"ratio {name} / {name} [{label}]: latency {s.latency / base.latency:.3f}, "
+            f"fwd {s.forward / base.forward:.3f}"
+        )
 
 
 def print_ratios(stats: dict[str, VariantStats]) -> None:
@@ -504,6 +625,10 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
             root, args.version, args.split, args.samples, device, work / "cache", args.overrides
         )
     models = {v: build_model(v, args.overrides, device, args.seed) for v in args.variants}
+    if args.baseline_overrides:
+        for v in args.variants:
+            overrides = [*args.overrides, *args.baseline_overrides]
+            models[f"{v} [{args.baseline_label}]"] = build_model(v, overrides, device, args.seed)
     print(
         f"dataset: {args.root or 'synthetic'} ({args.version}, split {args.split}), {len(frames)} frames at "
         f"batch 1, {statistics.fmean(f.num_points for f in frames):.1f} points/frame; {args.warmup} warm-up "
@@ -530,6 +655,16 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
     print()
     print_table(stats, frames)
     print_ratios(stats)
+    if args.baseline_overrides:
+        print_baseline_ratios(stats, args.baseline_label)
+    if args.neighbors:
+        from hydra.utils import instantiate
+
+        geometry = instantiate(compose_config(args.variants[0], args.overrides).grid)
+        for name, model in models.items():
+            layers = kpconv_layers(model)
+            if layers:
+                print_neighborhoods(name, model, neighborhood_stats(model, frames), geometry)
     profiled = [v for v in args.variants if profile_wanted(v, args.profile)]
     for name in profiled:
         print(
@@ -573,6 +708,17 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         help="variants to profile by module: names, 'dpvcn' (the DPVCN ones), 'all' or 'none'",
     )
     parser.add_argument("--top-ops", type=int, default=0, help="print the K ops with most self time")
+    parser.add_argument(
+        "--no-neighbors", dest="neighbors", action="store_false", help="skip the KPConv neighbour tables"
+    )
+    parser.add_argument(
+        "--baseline-overrides",
+        nargs="*",
+        default=[],
+        metavar="OVERRIDE",
+        help="also time every variant with these Hydra overrides, in the same passes",
+    )
+    parser.add_argument("--baseline-label", default="baseline", help="label of the baseline rows")
     parser.add_argument(
         "--overrides", nargs="*", default=[], help="extra Hydra overrides (not paper configs)"
     )

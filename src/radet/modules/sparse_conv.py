@@ -50,7 +50,8 @@ def rulebook_conv(
         bias: [C_out] or None.
         algorithm: "table" (gather the [M_out, K] neighbour table, shadow rows included, then one
             [M_out, K*C_in] x [K*C_in, C_out] GEMM), "pairs" (per offset: gather its pairs, GEMM,
-            ``index_add_`` into the outputs), or "auto" (by the rule book's fill ratio).
+            ``index_add_`` into the outputs; its backward saves only the features and the weight,
+            and gathers again: :class:`_PairsConv`), or "auto" (by the rule book's fill ratio).
 
     Returns:
         [M_out, C_out].
@@ -67,18 +68,78 @@ def rulebook_conv(
         gathered = padded.index_select(0, rulebook.neighbors.reshape(-1)).view(m_out, k * c_in)
         out = gathered @ weight.reshape(k * c_in, c_out)
     else:
+        out = _PairsConv.apply(features, weight, rulebook)
+    if bias is not None:
+        out = out + bias
+    return out
+
+
+class _PairsConv(torch.autograd.Function):
+    """out[o] = sum_k W_k^T f[i] over the pairs (i, o) of each offset k: gather, GEMM, scatter.
+
+    Autograd would keep every offset's gathered inputs [P_k, C_in] for the backward pass (for a
+    177-offset KPConv disc, several times the features); this function keeps only ``features`` and
+    ``weight`` and gathers again in the backward pass:
+    grad_f[i] += W_k grad_out[o], grad_W_k = sum f[i]^T grad_out[o] over the pairs of k.
+    Products run in the dtype autocast gives a matrix product (bf16 / fp16 under mixed precision);
+    the sums over offsets accumulate in at least float32, and the output has the product's dtype.
+    No double backward.
+    """
+
+    @staticmethod
+    def forward(ctx, features: Tensor, weight: Tensor, rulebook: RuleBook) -> Tensor:  # type: ignore[override]
+        ctx.rulebook = rulebook
+        ctx.save_for_backward(features, weight)
         centre = rulebook.identity_offset
-        out = features @ weight[centre] if centre is not None else features.new_zeros((m_out, c_out))
+        k, _, c_out = weight.shape
+        dtype = (features[:0] @ weight[0]).dtype  # the product's dtype (autocast's if enabled)
+        ctx.product_dtype = dtype
+        accumulate = torch.promote_types(dtype, torch.float32)
+        if centre is not None:
+            out = (features @ weight[centre]).to(accumulate)
+        else:
+            out = features.new_zeros((rulebook.num_outputs, c_out), dtype=accumulate)
         start = 0
         for kk, n in enumerate(rulebook.counts):
             if n and kk != centre:
                 in_idx = rulebook.in_index[start : start + n]
                 out_idx = rulebook.out_index[start : start + n]
-                out.index_add_(0, out_idx, features.index_select(0, in_idx) @ weight[kk])
+                out.index_add_(0, out_idx, (features.index_select(0, in_idx) @ weight[kk]).to(accumulate))
             start += n
-    if bias is not None:
-        out = out + bias
-    return out
+        return out.to(dtype)
+
+    @staticmethod
+    def backward(ctx, grad_out: Tensor) -> tuple[Tensor | None, Tensor | None, None]:  # type: ignore[override]
+        features_in, weight_in = ctx.saved_tensors
+        rulebook: RuleBook = ctx.rulebook
+        need_features, need_weight = ctx.needs_input_grad[0], ctx.needs_input_grad[1]
+        # the products in the forward pass's dtype (the backward pass runs outside autocast)
+        features, weight = features_in.to(ctx.product_dtype), weight_in.to(ctx.product_dtype)
+        grad_out = grad_out.to(ctx.product_dtype).contiguous()
+        accumulate = torch.promote_types(features_in.dtype, torch.float32)
+        grad_features = features.new_zeros(features.shape, dtype=accumulate) if need_features else None
+        grad_weight = torch.zeros_like(weight_in) if need_weight else None
+        centre = rulebook.identity_offset
+        start = 0
+        for kk, n in enumerate(rulebook.counts):
+            if n == 0:
+                continue
+            if kk == centre:
+                g, f = grad_out, features
+                if grad_features is not None:
+                    grad_features += (g @ weight[kk].t()).to(accumulate)
+            else:
+                in_idx = rulebook.in_index[start : start + n]
+                g = grad_out.index_select(0, rulebook.out_index[start : start + n])
+                f = features.index_select(0, in_idx) if grad_weight is not None else None
+                if grad_features is not None:
+                    grad_features.index_add_(0, in_idx, (g @ weight[kk].t()).to(accumulate))
+            if grad_weight is not None:
+                grad_weight[kk] = (f.t() @ g).to(weight_in.dtype)
+            start += n
+        if grad_features is not None:
+            grad_features = grad_features.to(features_in.dtype)
+        return grad_features, grad_weight, None
 
 
 def rulebook_into(
