@@ -419,7 +419,7 @@ def top_ops(model: nn.Module, frames: Sequence[Frame], device: torch.device, k: 
     return prof.key_averages().table(sort_by=sort, row_limit=k)
 
 
-# ------------------------------------------------------------------------------------------------ neighbourhoods
+# -------------------------------------------------------------------------------------------- neighbourhoods
 def kpconv_layers(model: nn.Module) -> dict[str, nn.Module]:
     """The KPConvs of a detector by label: SKPBEV's, then those of each DPVC block."""
     from radet.modules.kpconv import KPConv
