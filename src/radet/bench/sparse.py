@@ -8,9 +8,9 @@ like radar returns, denser near the ego vehicle) it times, 32 -> 64 channels, 3 
   forward + backward (grads of input and weights), and prints the dense / sparse ratio;
 - spconv's ``SubMConv2d`` with ``torch.set_num_threads(1)`` (its CPU build is wrong with more
   threads, see DESIGN.md), only if ``import spconv.pytorch`` works;
-- ``SparseKPConv`` (r = 3.75 m, 15 kernel points, 32 neighbours) on the same structure: time and
-  peak memory, i.e. the peak of the tensor memory allocated during the call over what was live
-  before it: ``torch.cuda.max_memory_allocated`` on CUDA; on CPU the running sum of the
+- ``SparseKPConv`` (r = 3.75 m, 15 kernel points, every site within the radius) on the same
+  structure: time and peak memory, i.e. the peak of the tensor memory allocated during the call
+  over what was live before it: ``torch.cuda.max_memory_allocated`` on CUDA; on CPU the running sum of the
   allocations and frees that ``torch.profiler`` (``profile_memory=True``) records, in time order
   (tensor bytes only, no allocator slack). The sizes of the layer's largest intermediate tensors
   are printed beside it.
@@ -233,16 +233,18 @@ def bench_kpconv(args: argparse.Namespace, grid: SparseGrid, geometry: BEVGrid, 
     t_fb = median_time(fb, r, wu, device)
     mem_cold = peak_memory_mib(cold, device)
     mem_fb = peak_memory_mib(fb, device)
-    q, n, k, c_in = grid.num_sites, kp.max_neighbors, kp.num_kernel_points, kp.in_channels
+    rulebook, counts = kp.rulebook(grid, geometry)
+    summary = counts.summary()
     sizes = {
-        "neighbors [Q,N] int64": q * n * 8,
-        "influence [Q,N,K]": q * n * k * 4,
-        "gathered [Q,N,C_in]": q * n * c_in * 4,
-        "weighted [Q,K,C_in]": q * k * c_in * 4,
+        "rule book pairs (2 x int64)": rulebook.num_pairs * 16,
+        "effective weights [O,C_in,C_out]": rulebook.kernel_volume * kp.in_channels * kp.out_channels * 4,
+        "largest offset's gather [P_k,C_in]": max(rulebook.counts, default=0) * kp.in_channels * 4,
     }
     print(
-        f"  SparseKPConv r=3.75 m, 32->64, K=15, 32 neighbours:\n"
-        f"    fwd {_ms(t_f)} | fwd+bwd {_ms(t_fb)} | cold (neighbour search + influences + fwd) {_ms(t_cold)}"
+        f"  SparseKPConv r=3.75 m, 32->64, K=15, every site within the radius (a disc of "
+        f"{rulebook.kernel_volume} offsets; neighbours mean {summary['mean']:.1f}, "
+        f"max {summary['max']:.0f}):\n"
+        f"    fwd {_ms(t_f)} | fwd+bwd {_ms(t_fb)} | cold (rule book + fwd) {_ms(t_cold)}"
     )
     print(
         f"    peak tensor memory: cold {mem_cold:.1f} MiB, fwd+bwd {mem_fb:.1f} MiB; "
