@@ -410,11 +410,9 @@ def _shifted_key_rulebook(
     identity: bool = False,
     max_per_output: int | None = None,
 ) -> RuleBook:
-    """:func:`offset_rulebook` by shifted keys: one look-up per site and offset (any offsets, caps)."""
-    if offsets.dim() != 2 or offsets.shape[1] != 2:
-        raise ValueError(f"offset_rulebook: offsets must be [K, 2], got {tuple(offsets.shape)}")
-    if max_per_output is not None and max_per_output < 1:
-        raise ValueError(f"offset_rulebook: max_per_output must be >= 1 or None, got {max_per_output}")
+    """:func:`offset_rulebook` by shifted keys, ``key(o + d) = key(o) + di * W + dj``: one look-up per
+    site and offset (any offset set, and the ranks of a cap); a shift that leaves the grid wraps
+    into another row or sample and is rejected on the pairs found (before ranking, for a cap)."""
     device = out_coords.device
     offsets = offsets.to(device)
     m_in, m_out, n_off = in_coords.shape[0], out_coords.shape[0], offsets.shape[0]
