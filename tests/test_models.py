@@ -121,3 +121,26 @@ def test_tiny_model_overfits_a_few_samples(variant: str, synthetic_root: Path) -
         matched += int((distance < 1.0).sum())
         total += len(truth)
     assert total > 5 and matched / total > 0.7
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_variant_converted_to_sync_batchnorm_trains_like_the_original(variant: str, batch) -> None:
+    """Lightning's ``sync_batchnorm`` (``trainer=ddp``) converts every batch norm; every variant must
+    still run forward + backward, and outside a process group compute what it did before."""
+    import copy
+
+    torch.manual_seed(0)
+    model = build(variant).train()
+    reference = copy.deepcopy(model)
+    synced = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    converted = [m for m in synced.modules() if isinstance(m, torch.nn.SyncBatchNorm)]
+    left = [m for m in synced.modules() if type(m) is torch.nn.BatchNorm1d]
+    assert converted and not left
+    outputs = synced(batch.points, batch.batch_index, batch.batch_size)
+    expected = reference(batch.points, batch.batch_index, batch.batch_size)
+    for name in expected:
+        torch.testing.assert_close(outputs[name].heatmap, expected[name].heatmap, rtol=1e-4, atol=1e-4)
+    loss = synced.loss(outputs, batch.gt_boxes, batch.gt_labels, batch.gt_mask)["loss"]
+    loss.backward()
+    missing = [n for n, p in synced.named_parameters() if p.grad is None or not torch.isfinite(p.grad).all()]
+    assert not missing, missing

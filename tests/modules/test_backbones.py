@@ -32,7 +32,8 @@ def _randomise(module: torch.nn.Module) -> None:
     module.eval()
 
 
-def _bn(x: torch.Tensor, norm: torch.nn.BatchNorm1d) -> torch.Tensor:
+def _bn(x: torch.Tensor, norm: torch.nn.Module) -> torch.Tensor:
+    norm = getattr(norm, "norm", norm)  # SparseBatchNorm wraps a BatchNorm1d
     return (x - norm.running_mean) / torch.sqrt(norm.running_var + norm.eps) * norm.weight + norm.bias
 
 

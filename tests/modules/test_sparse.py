@@ -348,13 +348,36 @@ def test_batchnorm_and_relu_on_features() -> None:
     bn = SparseBatchNorm(4)
     out = bn(grid)
     f = grid.features
-    expected = (f - f.mean(0)) / torch.sqrt(f.var(0, unbiased=False) + bn.eps)
+    expected = (f - f.mean(0)) / torch.sqrt(f.var(0, unbiased=False) + bn.norm.eps)
     torch.testing.assert_close(out.features, expected, rtol=1e-5, atol=1e-5)
     assert out.coords is grid.coords
     relu = SparseReLU()(grid)
     assert torch.equal(relu.features, torch.where(f > 0, f, torch.zeros_like(f)))
     empty = SparseGrid(torch.zeros(0, 4), torch.zeros(0, 3, dtype=torch.int64), (4, 4))
     assert bn(empty).num_sites == 0
+
+
+def test_batchnorm_loads_the_layout_before_the_wrapper_and_converts_to_sync() -> None:
+    """Old checkpoints (SparseBatchNorm was a BatchNorm1d: keys ``weight``, ...) load; Lightning's
+    sync_batchnorm conversion reaches the inner BatchNorm1d, which then normalises [M, C] features."""
+    grid = random_grid(seed=3, dtype=torch.float32)
+    old = torch.nn.BatchNorm1d(4)
+    torch.nn.init.normal_(old.weight)
+    torch.nn.init.normal_(old.bias)
+    old.train()(grid.features)  # running statistics
+    model = torch.nn.Sequential(SparseBatchNorm(4))
+    model.load_state_dict({f"0.{k}": v for k, v in old.state_dict().items()})  # the old key layout
+    model.eval()
+    old.eval()
+    torch.testing.assert_close(model(grid).features, old(grid.features))
+    synced = torch.nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    assert isinstance(synced[0].norm, torch.nn.SyncBatchNorm)
+    torch.testing.assert_close(synced(grid).features, old(grid.features))  # eval: running statistics
+    synced.train()
+    out = synced(grid)  # outside a process group SyncBatchNorm normalises with the local batch
+    f = grid.features
+    expected = (f - f.mean(0)) / torch.sqrt(f.var(0, unbiased=False) + 1e-5) * old.weight + old.bias
+    torch.testing.assert_close(out.features, expected, rtol=1e-5, atol=1e-5)
 
 
 def test_empty_grid_through_every_op() -> None:

@@ -39,13 +39,43 @@ class SparseReLU(SparseFeatureMap):
         super().__init__(nn.ReLU())
 
 
-class SparseBatchNorm(nn.BatchNorm1d):
-    """``nn.BatchNorm1d`` over the active sites' features [M, C] (statistics over all sites of the batch)."""
+class SparseBatchNorm(nn.Module):
+    """Batch norm over the active sites' features [M, C] (statistics over all sites of the batch).
 
-    def forward(self, grid: SparseGrid) -> SparseGrid:  # type: ignore[override]
-        if grid.num_sites == 0:  # BatchNorm1d rejects an empty batch; nothing to normalise
+    A wrapper around a plain ``nn.BatchNorm1d`` (``self.norm``), not a subclass: Lightning's
+    ``sync_batchnorm`` (``torch.nn.SyncBatchNorm.convert_sync_batchnorm``) replaces every batch
+    norm module by a ``SyncBatchNorm``, which must receive a tensor -- here the inner module, fed
+    the [M, C] features. Checkpoints of the earlier layout (this module a ``BatchNorm1d`` itself,
+    keys ``<name>.weight``) load unchanged: their keys are mapped to ``<name>.norm.weight``.
+    """
+
+    _KEYS = ("weight", "bias", "running_mean", "running_var", "num_batches_tracked")
+
+    def __init__(
+        self,
+        num_features: int,
+        eps: float = 1e-5,
+        momentum: float | None = 0.1,
+        affine: bool = True,
+        track_running_stats: bool = True,
+    ) -> None:
+        super().__init__()
+        self.norm = nn.BatchNorm1d(num_features, eps, momentum, affine, track_running_stats)
+
+    @property
+    def num_features(self) -> int:
+        return self.norm.num_features
+
+    def forward(self, grid: SparseGrid) -> SparseGrid:
+        if grid.num_sites == 0:  # batch norm rejects an empty batch; nothing to normalise
             return grid
-        return grid.replace_features(super().forward(grid.features))
+        return grid.replace_features(self.norm(grid.features))
+
+    def _load_from_state_dict(self, state_dict, prefix, *args, **kwargs) -> None:  # type: ignore[override]
+        for key in self._KEYS:  # the layout before the wrapper: <prefix>weight -> <prefix>norm.weight
+            if prefix + key in state_dict and prefix + "norm." + key not in state_dict:
+                state_dict[prefix + "norm." + key] = state_dict.pop(prefix + key)
+        super()._load_from_state_dict(state_dict, prefix, *args, **kwargs)
 
 
 # --------------------------------------------------------------------------------------------------
