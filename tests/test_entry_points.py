@@ -70,6 +70,19 @@ def test_wrong_version_folder_is_one_line_naming_it(tmp_path) -> None:
     assert error.startswith("error: ") and f"{tmp_path}/v1.0-nope" in error
 
 
+def test_unknown_point_feature_is_one_line_naming_the_key(tmp_path) -> None:
+    result = _run_module(
+        "radet.train",
+        "data=nuscenes",
+        f"data.root={tmp_path}",
+        "data.point_features=[x,y,doppler]",
+        cwd=tmp_path,
+    )
+    error = result.stderr.strip().splitlines()[-1]
+    assert result.returncode == 1 and "Traceback" not in result.stderr, result.stderr
+    assert error.startswith("error: data.point_features") and "doppler" in error and "v_r" in error
+
+
 def test_unknown_model_names_the_choices(tmp_path) -> None:
     result = _run_module("radet.train", "model=nope", cwd=tmp_path)
     assert result.returncode != 0
@@ -80,3 +93,17 @@ def test_bench_dispatcher_rejects_unknown_names(tmp_path) -> None:
     result = _run_module("radet.bench", "nope", cwd=tmp_path)
     assert result.returncode == 2 and "nope" in result.stderr
     assert "nope" not in available()
+
+
+def test_bench_dispatcher_returns_the_benchmarks_status(monkeypatch) -> None:
+    """A benchmark whose own sanity check fails returns non-zero; ``python -m radet.bench`` must too."""
+    import types
+
+    import radet.bench.__main__ as dispatcher
+
+    failing = types.SimpleNamespace(main=lambda argv: 1)
+    monkeypatch.setattr(dispatcher.importlib, "import_module", lambda name: failing)
+    monkeypatch.setattr(dispatcher, "available", lambda: ["data"])
+    assert dispatcher.main(["data"]) == 1
+    monkeypatch.setattr(failing, "main", lambda argv: None)  # benchmarks without a check
+    assert dispatcher.main(["data"]) == 0

@@ -121,7 +121,7 @@ def test_nan_loss_stops_with_the_sample_tokens_or_is_skipped(
 
     monkeypatch.setattr(SparseCenterHead, "loss", poisoned)
     common = ["experiment=smoke", "model=spp_sscn", "test=false", "fps_frames=0"]
-    with pytest.raises(NonFiniteLossError, match=r"samples \['[0-9a-f]{32}'"):
+    with pytest.raises(NonFiniteLossError, match=r"samples \['[0-9a-f]{32}'.*module\.nan_policy=skip"):
         train(compose_train(tmp_path / "a", common, data_dir))
     skip = [
         *common,

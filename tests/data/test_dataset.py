@@ -15,6 +15,7 @@ from radet.data.dataset import EmptySampleError, NuScenesRadarDataset
 from radet.data.radar import RadarFileError, StateFilter
 from radet.data.synthetic import generate
 from radet.data.transforms import GlobalAugment, RCSNoise
+from radet.errors import ConfigError
 
 
 def _datamodule(root: Path, **overrides) -> RadarDataModule:
@@ -175,8 +176,12 @@ def test_datamodule_bad_configuration_messages(tmp_path: Path) -> None:
         _datamodule(None)
     with pytest.raises(FileNotFoundError, match="data.root"):
         _datamodule(tmp_path / "nowhere").prepare_data()
-    with pytest.raises(KeyError, match="speed"):
+    with pytest.raises(
+        ConfigError, match=r"data.point_features \['x', 'speed'\]: unknown columns \['speed'\]"
+    ):
         NuScenesRadarDataset(tmp_path, "v1.0-mini", "mini_val", point_features=("x", "speed"))
+    with pytest.raises(ConfigError, match="data.point_features"):
+        _datamodule(tmp_path, point_features=("x", "y", "doppler"))
 
 
 def test_prepare_data_generates_the_synthetic_set_once(tmp_path: Path, monkeypatch) -> None:

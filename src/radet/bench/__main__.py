@@ -23,8 +23,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv[0] not in names:
         print(f"error: unknown benchmark '{argv[0]}'; choose one of: {', '.join(names)}", file=sys.stderr)
         return 2
-    importlib.import_module(f"radet.bench.{argv[0]}").main(argv[1:])
-    return 0
+    status = importlib.import_module(f"radet.bench.{argv[0]}").main(argv[1:])
+    return int(status or 0)  # a benchmark whose own check fails returns non-zero
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import lightning as L
 from torch.utils.data import DataLoader
 
 from radet.data.collate import collate_samples
-from radet.data.dataset import NuScenesRadarDataset
+from radet.data.dataset import NuScenesRadarDataset, check_point_features
 from radet.data.index import load_or_build_index
 from radet.data.radar import StateFilter
 from radet.data.transforms import GlobalAugment, RCSNoise
@@ -96,6 +96,7 @@ class RadarDataModule(L.LightningDataModule):
         self.version = version
         self.splits = {"train": train_split, "val": val_split, "test": test_split or val_split}
         self.nsweeps = nsweeps
+        check_point_features(point_features)  # fail at construction, in one line
         self.point_features = tuple(point_features)
         self.point_range = tuple(float(v) for v in point_range)
         self.state_filter = self._make_filter(state_filter)

@@ -24,6 +24,7 @@ from torch.utils.data import Dataset
 
 from radet.data.index import load_or_build_index
 from radet.data.radar import POINT_COLUMNS, RadarFileError, StateFilter, aggregate_sweeps, read_radar_pcd
+from radet.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +33,16 @@ Transform = Callable[[dict, np.random.Generator], dict]
 
 class EmptySampleError(ValueError):
     """A sample without any radar point in range (with ``on_empty="error"``)."""
+
+
+def check_point_features(point_features: Sequence[str]) -> None:
+    """Raises a one-line :class:`ConfigError` naming ``data.point_features`` for unknown columns."""
+    unknown = [c for c in point_features if c not in POINT_COLUMNS]
+    if unknown or not point_features:
+        raise ConfigError(
+            f"data.point_features {list(point_features)}: unknown columns {unknown}; "
+            f"choose from {list(POINT_COLUMNS)}"
+        )
 
 
 class NuScenesRadarDataset(Dataset):
@@ -73,9 +84,7 @@ class NuScenesRadarDataset(Dataset):
         on_bad_file: str = "error",
         on_empty: str = "keep",
     ) -> None:
-        unknown = [c for c in point_features if c not in POINT_COLUMNS]
-        if unknown:
-            raise KeyError(f"unknown point_features {unknown}; choose from {list(POINT_COLUMNS)}")
+        check_point_features(point_features)
         if on_bad_file not in ("error", "skip") or on_empty not in ("keep", "error", "skip"):
             raise ValueError(
                 f"on_bad_file must be error|skip and on_empty keep|error|skip, got "

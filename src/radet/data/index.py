@@ -30,6 +30,7 @@ from nuscenes.eval.detection.utils import category_to_detection_name
 from nuscenes.utils.splits import create_splits_scenes
 
 from radet.data.geometry import invert_pose, pose_matrix
+from radet.data.staging import remove_stale_staging, staging_prefix
 
 log = logging.getLogger(__name__)
 
@@ -363,14 +364,23 @@ def load_or_build_index(
     except FileNotFoundError as error:
         raise TableError(f"nuScenes table not found: {error.filename}") from None
     if path.is_file():
-        with np.load(path, allow_pickle=False) as cached:
-            if json.loads(str(cached["meta"])) == fingerprint:
-                log.debug("sample index read from %s", path)
-                return SampleIndex(**{f.name: cached[f.name] for f in fields(SampleIndex)})
-        log.info("sample index cache %s is stale (tables changed): rebuilding", path)
+        try:
+            with np.load(path, allow_pickle=False) as cached:
+                if json.loads(str(cached["meta"])) == fingerprint:
+                    log.debug("sample index read from %s", path)
+                    return SampleIndex(**{f.name: cached[f.name] for f in fields(SampleIndex)})
+            log.info("sample index cache %s is stale (tables changed): rebuilding", path)
+        except Exception as error:  # noqa: BLE001 - any unreadable cache (truncated zip, bad member) is rebuilt
+            log.warning(
+                "sample index cache %s is unreadable (%s: %s): rebuilding it",
+                path,
+                type(error).__name__,
+                error,
+            )
     index = build_index(root, version, split, nsweeps)
     cache_dir.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=cache_dir, suffix=".npz.partial")
+    remove_stale_staging(cache_dir, path.name)
+    handle, temporary = tempfile.mkstemp(dir=cache_dir, prefix=staging_prefix(path.name))
     try:
         with os.fdopen(handle, "wb") as stream:
             arrays = {f.name: getattr(index, f.name) for f in fields(SampleIndex)}

@@ -142,7 +142,7 @@ class RadarDetector(L.LightningModule):
             )
             if self.nan_policy == "stop":
                 raise NonFiniteLossError(
-                    message + "; training stopped (model.nan_policy=skip to skip such steps)"
+                    message + "; training stopped (module.nan_policy=skip to skip such steps)"
                 )
             self.skipped_steps += 1
             log.warning("%s; step skipped (%d so far)", message, self.skipped_steps)

@@ -36,6 +36,7 @@ import numpy as np
 
 from radet.data.geometry import yaw_to_quaternion
 from radet.data.pcd import radar_pcd_bytes
+from radet.data.staging import remove_stale_staging, staging_prefix
 from radet.data.synthetic.classes import (
     NUSCENES_ATTRIBUTES,
     NUSCENES_CATEGORIES,
@@ -406,7 +407,8 @@ def generate(
     if duration < 2 * SAMPLE_PERIOD:
         raise ValueError(f"--duration must be at least {2 * SAMPLE_PERIOD} s, got {duration}")
     check_output(out, overwrite)
-    staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.resolve().parent))
+    remove_stale_staging(out.resolve().parent, out.name)  # left by a killed generator
+    staging = Path(tempfile.mkdtemp(prefix=staging_prefix(out.name), dir=out.resolve().parent))
     try:
         (staging / VERSION).mkdir()
         (staging / "maps").mkdir()
