@@ -212,3 +212,46 @@ def test_curves_are_rendered(workspace) -> None:
     plots = Path(cfg.paths.output_dir) / "plots"
     for name in ("summary.pdf", "car_pr.pdf", "car_tp.pdf", "dist_pr_4.0.pdf"):
         assert (plots / name).read_bytes()[:5] == b"%PDF-", name
+
+
+def test_the_checkpoint_alone_rebuilds_its_model_and_model_overrides_win(workspace, evaluated) -> None:
+    """``python -m radet.eval ckpt_path=X`` without the training run's ``experiment=smoke`` (which set
+    small channels): the model comes from the config the checkpoint stores; ``model.*`` on the command
+    line still wins and is reported."""
+    import subprocess
+    import sys
+
+    root = workspace["root"]
+    common = [
+        f"ckpt_path={workspace['checkpoint']}",
+        f"data.root={root / 'data' / 'synthetic-smoke'}",  # the smoke set, but not its experiment
+        "split=test",
+        "render_curves=false",
+        "logger=csv",
+    ]
+
+    def run_eval(name: str, *extra: str) -> tuple[subprocess.CompletedProcess, Path]:
+        out = root / name
+        result = subprocess.run(
+            [sys.executable, "-m", "radet.eval", *common, *extra, f"hydra.run.dir={out}"],
+            capture_output=True,
+            text=True,
+            cwd=root,
+            timeout=300,
+        )
+        assert result.returncode == 0, result.stderr[-3000:]
+        return result, out
+
+    result, out = run_eval("eval_from_checkpoint")
+    log = (out / "eval.log").read_text()
+    assert "model rebuilt from the config stored in" in log
+    metrics = json.loads((out / "metrics.json").read_text())["test"]
+    expected = evaluated[0]["test"]
+    assert metrics["test/car_AP_4.0"] == pytest.approx(expected["test/car_AP_4.0"], abs=1e-9)
+    assert metrics["test/NDS"] == pytest.approx(expected["test/NDS"], abs=1e-9)
+
+    result, out = run_eval("eval_override", "model.head.max_detections=5")
+    log = (out / "eval.log").read_text()
+    assert "model.head.max_detections=5 (the checkpoint's: 500)" in log
+    overridden = json.loads((out / "metrics.json").read_text())
+    assert 0 < overridden["boxes"] <= 5 * overridden["samples"] < evaluated[0]["boxes"]

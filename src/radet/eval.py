@@ -3,9 +3,12 @@
 Evaluates a trained checkpoint with the official nuScenes devkit (Hydra main, ``conf/eval.yaml``, which
 composes ``conf/train.yaml``: pass the same ``model=`` / ``experiment=`` / model overrides as in training).
 
-1. The module is built from the config and the checkpoint's weights are loaded into it. A checkpoint of
-   another variant, or of the same variant configured differently (other channels, ...), fails with one
-   line that names the ``model=`` to pass, or the differing ``model.*`` keys.
+1. The model is rebuilt from the config the checkpoint stores (the training run's, resolved), with the
+   command line's ``model.*`` overrides on top (each one logged with the value it replaces); a
+   ``model=...`` group choice on the command line builds that config instead, as does a checkpoint that
+   stores none. The checkpoint's weights are loaded into it: a checkpoint of another variant, or of the
+   same variant configured differently (other channels, ...), fails with one line that names the
+   ``model=`` to pass, or the differing ``model.*`` keys.
 2. One Lightning pass over the whole split (``trainer.validate`` for ``split=val``, ``trainer.test`` for
    ``split=test``): Lightning places the model and the batches on the configured device, precision and
    strategy (``trainer=gpu|ddp`` work), and the module's own metric
@@ -37,7 +40,7 @@ import logging
 import math
 import os
 import sys
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -46,7 +49,7 @@ import lightning as L
 import matplotlib
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from radet.errors import ConfigError
 from radet.lit.detector import CheckpointMismatchError, RadarDetector
@@ -124,6 +127,52 @@ def read_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(checkpoint, dict) or "state_dict" not in checkpoint:
         raise ConfigError(f"{path} is not a Lightning checkpoint (no state_dict)")
     return checkpoint
+
+
+def checkpoint_model_config(
+    checkpoint: Mapping[str, Any], overrides: Sequence[str] = ()
+) -> tuple[DictConfig | None, list[str]]:
+    """The model config a training checkpoint stores (``radet_model.config``), with the ``model.*``
+    command-line overrides applied on top.
+
+    Returns:
+        (the config, or None when the checkpoint stores none; one line per override applied, saying
+        what it changed).
+    """
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    stored = (checkpoint.get("radet_model") or {}).get("config")
+    if not isinstance(stored, Mapping) or "_target_" not in stored:
+        return None, []
+    config = OmegaConf.create(dict(stored))
+    applied = []
+    for override in OverridesParser.create().parse_overrides(list(overrides)):
+        key = override.key_or_group
+        if not key.startswith("model."):
+            continue
+        inner = key[len("model.") :]
+        before = OmegaConf.select(config, inner, default="<unset>")
+        if override.is_delete():
+            parent, _, leaf = inner.rpartition(".")
+            node = OmegaConf.select(config, parent) if parent else config
+            if isinstance(node, DictConfig) and leaf in node:
+                del node[leaf]
+            applied.append(f"{key} removed (the checkpoint's: {before})")
+            continue
+        value = override.value()
+        OmegaConf.update(config, inner, value, merge=False, force_add=True)
+        applied.append(f"{key}={value} (the checkpoint's: {before})")
+    return config, applied
+
+
+def cli_model_choice(overrides: Sequence[str]) -> bool:
+    """Whether command-line overrides choose a model config group (``model=...``, ``model/renderer=...``)."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    return any(
+        o.key_or_group == "model" or o.key_or_group.startswith("model/")
+        for o in OverridesParser.create().parse_overrides(list(overrides))
+    )
 
 
 def load_weights(module: RadarDetector, path: str | os.PathLike) -> dict[str, Any]:
@@ -217,8 +266,14 @@ def _summary_lines(content: Mapping[str, Any]) -> list[str]:
     ]
 
 
-def evaluate(cfg: DictConfig) -> dict[str, Any]:
-    """Evaluate ``cfg.ckpt_path`` on ``cfg.split``; returns the content written to ``metrics.json``."""
+def evaluate(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, Any]:
+    """Evaluate ``cfg.ckpt_path`` on ``cfg.split``; returns the content written to ``metrics.json``.
+
+    ``overrides``: the command line's Hydra overrides (``python -m radet.eval`` passes them). Given,
+    and choosing no model group (``model=...``), the model is rebuilt from the config the checkpoint
+    stores, with the command line's ``model.*`` overrides on top (each reported); None: ``cfg.model``
+    as composed (library use).
+    """
     if OmegaConf.is_missing(cfg, "ckpt_path") or not cfg.get("ckpt_path"):
         raise ConfigError("ckpt_path is not set: pass ckpt_path=/path/to/checkpoints/last.ckpt")
     split = cfg.get("split", "val")
@@ -229,6 +284,14 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     run_dir = Path(cfg.paths.output_dir)
     checkpoint_path = Path(cfg.ckpt_path).expanduser()
 
+    if overrides is not None and not cli_model_choice(overrides):
+        stored, applied = checkpoint_model_config(read_checkpoint(checkpoint_path), overrides)
+        if stored is not None:
+            with open_dict(cfg):
+                cfg.model = stored
+            log.info("model rebuilt from the config stored in %s", checkpoint_path)
+            for line in applied:
+                log.info("command line overrides the checkpoint's model config: %s", line)
     datamodule = hydra.utils.instantiate(cfg.data)
     module: RadarDetector = hydra.utils.instantiate(cfg.module)
     # Set after instantiation: a kwarg of instantiate would itself be instantiated (it has a _target_).
@@ -326,10 +389,10 @@ def evaluate(cfg: DictConfig) -> dict[str, Any]:
     return content
 
 
-def run(cfg: DictConfig) -> dict[str, Any]:
+def run(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[str, Any]:
     """:func:`evaluate`, with user errors turned into a one-line ``SystemExit`` (as the CLI does)."""
     try:
-        return evaluate(cfg)
+        return evaluate(cfg, overrides)
     except Exception as error:  # noqa: BLE001 - only user errors are shortened, the rest re-raised
         cause = _user_error(error)
         if cause is None or os.environ.get("RADET_TRACEBACK"):
@@ -339,7 +402,9 @@ def run(cfg: DictConfig) -> dict[str, Any]:
 
 @hydra.main(config_path=str(config_dir()), config_name="eval", version_base="1.3")
 def main(cfg: DictConfig) -> float | None:
-    content = run(cfg)
+    from hydra.core.hydra_config import HydraConfig
+
+    content = run(cfg, list(HydraConfig.get().overrides.task))
     value = content.get(cfg.get("split", "val"), {}).get(f"{cfg.get('split', 'val')}/NDS")
     return None if value is None else float(value)
 

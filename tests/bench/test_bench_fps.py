@@ -59,6 +59,9 @@ def test_checkpoint_weights_are_loaded_and_timed(tiny_root: Path, tmp_path: Path
     loaded = net.state_dict()
     assert loaded.keys() == weights.keys()
     assert all(torch.equal(loaded[k], weights[k]) for k in weights)
+    # model.* overrides go on top of the stored config (channels stay the training run's)
+    tuned, _ = build_from_checkpoint(path, ["model.head.max_detections=7"])
+    assert tuned.head.max_detections == 7 and tuned.state_dict().keys() == weights.keys()
     out = tmp_path / "fps.json"
     argv = [
         "--ckpt",

@@ -10,9 +10,10 @@ warm-up frames, data loading excluded, CUDA synchronised).
   random weights (seed ``--seed``): an untrained model (its decoding may handle more candidates than a
   trained one's);
 - ``--ckpt PATH`` loads a training checkpoint: the variant is ``checkpoint["radet_model"]["name"]``, the
-  net is built from the model config stored beside it (so channels etc. match the training run) or, when
-  overrides are given or none is stored, from the variant's config plus the overrides (pass those of the
-  training run, e.g. ``experiment=smoke``); its ``state_dict`` is loaded strictly.
+  net is built from the model config stored beside it (so channels etc. match the training run), with
+  ``model.*`` overrides on top (each printed); when none is stored, or an override chooses a model
+  group (``model=...``), from the variant's config plus the overrides; its ``state_dict`` is loaded
+  strictly.
 
 Without ``--root`` a small synthetic set (``--generate-scenes`` x ``--generate-duration`` s) is written to a
 temporary folder and removed at the end; the sample index cache always goes to a temporary folder, so a
@@ -67,7 +68,7 @@ def build_from_checkpoint(path: str | Path, overrides: Sequence[str] = ()) -> tu
     from hydra.utils import instantiate
 
     from radet.errors import ConfigError
-    from radet.eval import read_checkpoint
+    from radet.eval import checkpoint_model_config, cli_model_choice, read_checkpoint
 
     path = Path(path).expanduser()
     try:
@@ -78,9 +79,11 @@ def build_from_checkpoint(path: str | Path, overrides: Sequence[str] = ()) -> tu
     name = stored.get("name")
     if not name:
         raise SystemExit(f"error: {path} names no model variant (no radet_model.name): use --model VARIANT")
-    config = stored.get("config")
-    if isinstance(config, dict) and "_target_" in config and not overrides:
-        net = instantiate(config)  # the resolved config of the training run: same channels, same head
+    config, applied = checkpoint_model_config(checkpoint, overrides)
+    if config is not None and not cli_model_choice(overrides):
+        net = instantiate(config)  # the training run's resolved config (+ model.* overrides): same channels
+        for line in applied:
+            print(f"command line overrides the checkpoint's model config: {line}")
     else:
         net = instantiate(compose_train_config([f"model={name}", *overrides]).model)
     # RadarDetector keeps the detector as ``net``: its keys are "net.<...>"
