@@ -12,7 +12,7 @@ from hydra import compose, initialize_config_dir
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, open_dict
 
-from radet.lit.detector import NonFiniteLossError
+from radet.lit.detector import CheckpointMismatchError, NonFiniteLossError
 from radet.paths import config_dir
 from radet.train import train
 
@@ -96,6 +96,10 @@ def test_resume_from_last_checkpoint_continues_the_step_count(
     last = tmp_path / "ckpt" / "last.ckpt"
     resumed = train(compose_train(tmp_path / "b", [*common, f"ckpt_path={last}"], data_dir))
     assert resumed["global_step"] == 6 and resumed["epochs"] == 2
+    # Extending the finished run: its one-cycle schedule spans 6 steps, 3 epochs need 9.
+    extended = [*common, "trainer.max_epochs=3", f"ckpt_path={last}"]
+    with pytest.raises(CheckpointMismatchError, match=r"spans 6 steps, this run 9 .*trainer\.max_epochs"):
+        train(compose_train(tmp_path / "c", extended, data_dir))
 
 
 def test_same_seed_same_metrics(tmp_path: Path, data_dir: Path) -> None:

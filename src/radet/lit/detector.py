@@ -210,3 +210,22 @@ class RadarDetector(L.LightningModule):
             raise CheckpointMismatchError(
                 f"checkpoint holds model '{stored}' but model={self.net.name} was given: pass model={stored}"
             )
+        self._check_schedule(checkpoint)
+
+    def _check_schedule(self, checkpoint: dict[str, Any]) -> None:
+        """Resuming a fit: the stored schedule must span this run's steps (a one-cycle schedule of N
+        steps cannot be stepped past N, nor stretched without changing the steps already taken)."""
+        trainer = self._trainer
+        schedulers = checkpoint.get("lr_schedulers") or []
+        if trainer is None or not trainer.training or not schedulers or self.scheduler_factory is None:
+            return
+        stored_total = schedulers[0].get("total_steps")
+        if stored_total is None:
+            return
+        needed = max(int(trainer.estimated_stepping_batches), 1)
+        if needed != stored_total:
+            raise CheckpointMismatchError(
+                f"the checkpoint's one-cycle learning-rate schedule spans {stored_total} steps, this run "
+                f"{needed} (trainer.max_epochs, data.batch_size or the batch limits differ from the run's): "
+                "resume with the run's settings, or start a new run (a one-cycle schedule cannot be extended)"
+            )
