@@ -102,6 +102,52 @@ def test_resume_from_last_checkpoint_continues_the_step_count(
         train(compose_train(tmp_path / "c", extended, data_dir))
 
 
+def test_a_resumed_run_equals_the_uninterrupted_one(tmp_path: Path, data_dir: Path, monkeypatch) -> None:
+    """Stopped after epoch 1 of 2 and resumed from last.ckpt: same weights and metrics as one run
+    (optimizer, schedule and step restored; the shuffle and the RCS noise depend on (seed, epoch))."""
+    from radet.lit.detector import RadarDetector
+
+    def settings(folder: str) -> list[str]:
+        return [
+            "experiment=smoke",
+            "model=spp_sscn",
+            "test=false",
+            "fps_frames=0",
+            "trainer.limit_val_batches=1",
+            "trainer.max_epochs=2",
+            "+callbacks.checkpoint._target_=lightning.pytorch.callbacks.ModelCheckpoint",
+            f"+callbacks.checkpoint.dirpath={tmp_path / folder}",
+            "+callbacks.checkpoint.save_last=true",
+        ]
+
+    whole = train(compose_train(tmp_path / "whole", settings("whole_ckpt"), data_dir))
+    with monkeypatch.context() as patch:
+        patch.setattr(
+            RadarDetector,
+            "on_train_epoch_end",
+            lambda self: setattr(self.trainer, "should_stop", True),
+            raising=False,
+        )
+        train(compose_train(tmp_path / "first", settings("part_ckpt"), data_dir))
+    last = tmp_path / "part_ckpt" / "last.ckpt"
+    resumed = train(
+        compose_train(tmp_path / "second", [*settings("part_ckpt"), f"ckpt_path={last}"], data_dir)
+    )
+    assert resumed["global_step"] == whole["global_step"] == 6
+    for name, value in whole["val"].items():
+        other = resumed["val"][name]
+        assert (math.isnan(value) and math.isnan(other)) or math.isclose(
+            value, other, rel_tol=1e-6, abs_tol=1e-6
+        ), (
+            name,
+            value,
+            other,
+        )
+    a = torch.load(tmp_path / "whole_ckpt" / "last.ckpt", weights_only=False)["state_dict"]
+    b = torch.load(last, weights_only=False)["state_dict"]
+    assert a.keys() == b.keys() and all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
+
+
 def test_same_seed_same_metrics(tmp_path: Path, data_dir: Path) -> None:
     common = ["experiment=smoke", "model=skpp_sscn", "test=false", "fps_frames=0", "seed=3"]
     a = train(compose_train(tmp_path / "a", common, data_dir))

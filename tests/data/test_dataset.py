@@ -193,3 +193,17 @@ def test_prepare_data_generates_the_synthetic_set_once(tmp_path: Path, monkeypat
     datamodule.prepare_data()
     assert marker.stat().st_mtime_ns == stamp  # not regenerated
     shutil.rmtree(tmp_path / "synthetic" / ".radet_cache")
+
+
+def test_epoch_shuffle_depends_on_seed_and_epoch_only() -> None:
+    from radet.data.datamodule import EpochShuffleSampler
+
+    sampler = EpochShuffleSampler(50, seed=3)
+    first = list(sampler)
+    assert sorted(first) == list(range(50)) and len(sampler) == 50
+    torch.manual_seed(123)  # the global random state plays no part
+    assert list(EpochShuffleSampler(50, seed=3)) == first
+    sampler.set_epoch(1)
+    second = list(sampler)
+    assert sorted(second) == list(range(50)) and second != first
+    assert list(EpochShuffleSampler(50, seed=4)) != first

@@ -19,7 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-from torch.utils.data import DataLoader
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
 
 from radet.data.collate import collate_samples
 from radet.data.dataset import NuScenesRadarDataset, check_point_features
@@ -41,6 +43,30 @@ def file_lock(path: Path) -> Iterator[None]:
             yield
         finally:
             fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+class EpochShuffleSampler(Sampler[int]):
+    """The training order of an epoch: a permutation drawn from (seed, epoch) alone.
+
+    torch's shuffling draws from the global random state, which a resumed run does not share with
+    the run it continues; this order depends on nothing else, so a resumed run visits the samples
+    exactly as the uninterrupted one (Lightning calls ``set_epoch`` before every epoch; under DDP it
+    substitutes a ``DistributedSampler``, which is seeded by (seed, epoch) the same way).
+    """
+
+    def __init__(self, size: int, seed: int = 0) -> None:
+        self.size, self.seed, self.epoch = size, seed, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def __iter__(self) -> Iterator[int]:
+        state = np.random.SeedSequence([abs(self.seed), self.epoch, int(self.seed < 0)]).generate_state(2)
+        generator = torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+        return iter(torch.randperm(self.size, generator=generator).tolist())
+
+    def __len__(self) -> int:
+        return self.size
 
 
 class RadarDataModule(L.LightningDataModule):
@@ -181,10 +207,11 @@ class RadarDataModule(L.LightningDataModule):
     def _loader(self, name: str, shuffle: bool) -> DataLoader:
         if name not in self.datasets:
             self.setup({"train": "fit", "val": "validate", "test": "test"}[name])
+        dataset = self.datasets[name]
         return DataLoader(
-            self.datasets[name],
+            dataset,
             batch_size=self.batch_size,
-            shuffle=shuffle,
+            sampler=EpochShuffleSampler(len(dataset), self.seed) if shuffle else None,
             num_workers=self.num_workers,
             pin_memory=self.pin_memory,
             persistent_workers=self.persistent_workers,
