@@ -255,3 +255,68 @@ def test_the_checkpoint_alone_rebuilds_its_model_and_model_overrides_win(workspa
     assert "model.head.max_detections=5 (the checkpoint's: 500)" in log
     overridden = json.loads((out / "metrics.json").read_text())
     assert 0 < overridden["boxes"] <= 5 * overridden["samples"] < evaluated[0]["boxes"]
+
+
+def test_eval_feeds_the_point_columns_the_checkpoint_was_trained_on(workspace, tmp_path) -> None:
+    """A model trained with dt: ``radet.eval ckpt_path=X`` gives it dt without being told."""
+    import subprocess
+    import sys
+
+    root = workspace["root"]
+    data = root / "data"
+    trained = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "radet.train",
+            "experiment=smoke",
+            f"model={MODEL}",
+            f"paths.data_dir={data}",
+            "data.point_features=[x,y,v_r,rcs,dt]",
+            "test=false",
+            "fps_frames=0",
+            "logger=csv",
+            "trainer.limit_train_batches=1",
+            "trainer.limit_val_batches=1",
+            f"hydra.run.dir={tmp_path / 'train'}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert trained.returncode == 0, trained.stderr[-3000:]
+    checkpoint = tmp_path / "train" / "checkpoints" / "last.ckpt"
+    common = [
+        f"ckpt_path={checkpoint}",
+        f"data.root={data / 'synthetic-smoke'}",
+        "render_curves=false",
+        "logger=csv",
+    ]
+    result = subprocess.run(
+        [sys.executable, "-m", "radet.eval", *common, f"hydra.run.dir={tmp_path / 'eval'}"],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (
+        "data.point_features=['x', 'y', 'v_r', 'rcs', 'dt']" in (tmp_path / "eval" / "eval.log").read_text()
+    )
+    clash = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "radet.eval",
+            *common,
+            "data.point_features=[x,y,v_r,rcs]",
+            f"hydra.run.dir={tmp_path / 'e2'}",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert clash.returncode == 1 and "Traceback" not in clash.stderr
+    assert clash.stderr.strip().splitlines()[-1].startswith("error: data.point_features=")

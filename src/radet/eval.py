@@ -165,6 +165,33 @@ def checkpoint_model_config(
     return config, applied
 
 
+def _match_point_features(cfg: DictConfig, overrides: Sequence[str]) -> None:
+    """The data must feed the point columns the checkpoint's renderer was trained on (e.g. with
+    ``dt``): take them from the checkpoint unless the command line sets ``data.point_features``."""
+    found = [n.point_features for n in _nodes_with(cfg.model, "point_features")]
+    if not found or list(found[0]) == list(cfg.data.point_features):
+        return
+    wanted = [str(c) for c in found[0]]
+    if any(o.lstrip("+").startswith("data.point_features=") for o in overrides):
+        raise ConfigError(
+            f"data.point_features={list(cfg.data.point_features)} on the command line, but the checkpoint's "
+            f"model reads {wanted}: pass data.point_features=[{','.join(wanted)}] or drop the override"
+        )
+    with open_dict(cfg):
+        cfg.data.point_features = wanted
+    log.info("data.point_features=%s: the point columns the checkpoint's model was trained on", wanted)
+
+
+def _nodes_with(node: Any, key: str) -> list[DictConfig]:
+    found = []
+    if isinstance(node, DictConfig):
+        if key in node:
+            found.append(node)
+        for value in node.values():
+            found += _nodes_with(value, key)
+    return found
+
+
 def cli_model_choice(overrides: Sequence[str]) -> bool:
     """Whether command-line overrides choose a model config group (``model=...``, ``model/renderer=...``)."""
     from hydra.core.override_parser.overrides_parser import OverridesParser
@@ -292,6 +319,7 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[st
             log.info("model rebuilt from the config stored in %s", checkpoint_path)
             for line in applied:
                 log.info("command line overrides the checkpoint's model config: %s", line)
+            _match_point_features(cfg, overrides)
     datamodule = hydra.utils.instantiate(cfg.data)
     module: RadarDetector = hydra.utils.instantiate(cfg.module)
     # Set after instantiation: a kwarg of instantiate would itself be instantiated (it has a _target_).
