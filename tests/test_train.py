@@ -68,12 +68,9 @@ def test_smoke_run_of_every_variant_writes_metrics(variant: str, tmp_path: Path,
     assert written["fps"]["fps"] > 0 and written["parameters"] == content["parameters"] > 0
 
 
-def test_resume_from_last_checkpoint_continues_the_step_count(
-    tmp_path: Path, data_dir: Path, monkeypatch
-) -> None:
-    from radet.lit.detector import RadarDetector
-
-    common = [
+def two_epochs_with_checkpoints(checkpoint_dir: Path) -> list[str]:
+    """Smoke settings of the resume tests: 2 epochs of 3 steps, last.ckpt in ``checkpoint_dir``."""
+    return [
         "experiment=smoke",
         "model=spp_sscn",
         "test=false",
@@ -81,16 +78,29 @@ def test_resume_from_last_checkpoint_continues_the_step_count(
         "trainer.limit_val_batches=1",
         "trainer.max_epochs=2",
         "+callbacks.checkpoint._target_=lightning.pytorch.callbacks.ModelCheckpoint",
-        f"+callbacks.checkpoint.dirpath={tmp_path / 'ckpt'}",
+        f"+callbacks.checkpoint.dirpath={checkpoint_dir}",
         "+callbacks.checkpoint.save_last=true",
     ]
+
+
+def stop_after_the_first_epoch(patch: pytest.MonkeyPatch) -> None:
+    """Interrupt a run after its first epoch (as a stop would), inside a ``monkeypatch.context()``."""
+    from radet.lit.detector import RadarDetector
+
+    patch.setattr(
+        RadarDetector,
+        "on_train_epoch_end",
+        lambda self: setattr(self.trainer, "should_stop", True),
+        raising=False,
+    )
+
+
+def test_resume_from_last_checkpoint_continues_the_step_count(
+    tmp_path: Path, data_dir: Path, monkeypatch
+) -> None:
+    common = two_epochs_with_checkpoints(tmp_path / "ckpt")
     with monkeypatch.context() as patch:  # the first run is interrupted after its first epoch
-        patch.setattr(
-            RadarDetector,
-            "on_train_epoch_end",
-            lambda self: setattr(self.trainer, "should_stop", True),
-            raising=False,
-        )
+        stop_after_the_first_epoch(patch)
         first = train(compose_train(tmp_path / "a", common, data_dir))
     assert first["global_step"] == 3 and first["epochs"] == 1
     last = tmp_path / "ckpt" / "last.ckpt"
@@ -105,34 +115,15 @@ def test_resume_from_last_checkpoint_continues_the_step_count(
 def test_a_resumed_run_equals_the_uninterrupted_one(tmp_path: Path, data_dir: Path, monkeypatch) -> None:
     """Stopped after epoch 1 of 2 and resumed from last.ckpt: same weights and metrics as one run
     (optimizer, schedule and step restored; the shuffle and the RCS noise depend on (seed, epoch))."""
-    from radet.lit.detector import RadarDetector
-
-    def settings(folder: str) -> list[str]:
-        return [
-            "experiment=smoke",
-            "model=spp_sscn",
-            "test=false",
-            "fps_frames=0",
-            "trainer.limit_val_batches=1",
-            "trainer.max_epochs=2",
-            "+callbacks.checkpoint._target_=lightning.pytorch.callbacks.ModelCheckpoint",
-            f"+callbacks.checkpoint.dirpath={tmp_path / folder}",
-            "+callbacks.checkpoint.save_last=true",
-        ]
-
-    whole = train(compose_train(tmp_path / "whole", settings("whole_ckpt"), data_dir))
-    with monkeypatch.context() as patch:
-        patch.setattr(
-            RadarDetector,
-            "on_train_epoch_end",
-            lambda self: setattr(self.trainer, "should_stop", True),
-            raising=False,
-        )
-        train(compose_train(tmp_path / "first", settings("part_ckpt"), data_dir))
-    last = tmp_path / "part_ckpt" / "last.ckpt"
-    resumed = train(
-        compose_train(tmp_path / "second", [*settings("part_ckpt"), f"ckpt_path={last}"], data_dir)
+    whole = train(
+        compose_train(tmp_path / "whole", two_epochs_with_checkpoints(tmp_path / "whole_ckpt"), data_dir)
     )
+    part = two_epochs_with_checkpoints(tmp_path / "part_ckpt")
+    with monkeypatch.context() as patch:
+        stop_after_the_first_epoch(patch)
+        train(compose_train(tmp_path / "first", part, data_dir))
+    last = tmp_path / "part_ckpt" / "last.ckpt"
+    resumed = train(compose_train(tmp_path / "second", [*part, f"ckpt_path={last}"], data_dir))
     assert resumed["global_step"] == whole["global_step"] == 6
     for name, value in whole["val"].items():
         other = resumed["val"][name]

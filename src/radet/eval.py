@@ -202,8 +202,12 @@ def cli_model_choice(overrides: Sequence[str]) -> bool:
     )
 
 
-def load_weights(module: RadarDetector, path: str | os.PathLike) -> dict[str, Any]:
+def load_weights(
+    module: RadarDetector, path: str | os.PathLike, checkpoint: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """Load a training checkpoint's weights into ``module``; returns the checkpoint.
+
+    ``checkpoint``: the file's content when the caller has read it already (:func:`read_checkpoint`).
 
     Raises (one-line messages):
         FileNotFoundError: no file at ``path``.
@@ -212,7 +216,7 @@ def load_weights(module: RadarDetector, path: str | os.PathLike) -> dict[str, An
             to pass), or tensors of other names / shapes (the message names the first one and the
             differing keys of the stored model config).
     """
-    checkpoint = read_checkpoint(path)
+    checkpoint = read_checkpoint(path) if checkpoint is None else checkpoint
     try:
         module.on_load_checkpoint(checkpoint)  # another variant: names the model= to pass
     except CheckpointMismatchError as error:
@@ -311,8 +315,9 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[st
     run_dir = Path(cfg.paths.output_dir)
     checkpoint_path = Path(cfg.ckpt_path).expanduser()
 
+    checkpoint = read_checkpoint(checkpoint_path)  # once: for its model config and its weights
     if overrides is not None and not cli_model_choice(overrides):
-        stored, applied = checkpoint_model_config(read_checkpoint(checkpoint_path), overrides)
+        stored, applied = checkpoint_model_config(checkpoint, overrides)
         if stored is not None:
             with open_dict(cfg):
                 cfg.model = stored
@@ -324,7 +329,9 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[st
     module: RadarDetector = hydra.utils.instantiate(cfg.module)
     # Set after instantiation: a kwarg of instantiate would itself be instantiated (it has a _target_).
     module.model_config = OmegaConf.to_container(cfg.model, resolve=True)
-    load_weights(module, checkpoint_path)  # before any data work: a wrong checkpoint fails at once
+    load_weights(
+        module, checkpoint_path, checkpoint
+    )  # before any data work: a wrong checkpoint fails at once
     snapshot = _MetricSnapshot(split)
     callbacks = [*_instantiate_all(cfg.get("callbacks")), snapshot]
     loggers = _instantiate_all(cfg.get("logger"))

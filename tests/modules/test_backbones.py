@@ -118,7 +118,6 @@ def test_zero_skipping_dpvc_block_equals_the_plain_padded_block() -> None:
         skipping = DPVCBlock(4, 6, GEOMETRY, kpconv_radius=2.0, max_neighbors=max_neighbors).double()
         plain = DPVCBlock(4, 6, GEOMETRY, kpconv_radius=2.0, max_neighbors=max_neighbors).double()
         plain.skip_padding_zeros = False
-        plain.load_state_dict(skipping.state_dict())
         _randomise(skipping)
         plain.load_state_dict(skipping.state_dict())
         for mode in ("eval", "train"):

@@ -420,20 +420,21 @@ def top_ops(model: nn.Module, frames: Sequence[Frame], device: torch.device, k: 
 
 
 # -------------------------------------------------------------------------------------------- neighbourhoods
-def kpconv_layers(model: nn.Module) -> dict[str, nn.Module]:
-    """The KPConvs of a detector by label: SKPBEV's, then those of each DPVC block."""
+def kpconv_layers(model: nn.Module) -> dict[str, tuple[nn.Module, int]]:
+    """The KPConvs of a detector by label, with the stride of the grid they work on: SKPBEV's
+    (stride 1), then those of each DPVC block (the block's stride)."""
     from radet.modules.kpconv import KPConv
 
-    layers: dict[str, nn.Module] = {}
+    layers: dict[str, tuple[nn.Module, int]] = {}
     renderer_kpconvs = [m for m in model.renderer.modules() if isinstance(m, KPConv)]
     for j, module in enumerate(renderer_kpconvs):
-        layers["renderer KPConv" + (f" {j + 1}" if len(renderer_kpconvs) > 1 else "")] = module
+        layers["renderer KPConv" + (f" {j + 1}" if len(renderer_kpconvs) > 1 else "")] = (module, 1)
     backbone = model.backbone
     for k, block in enumerate(getattr(backbone, "blocks", [])):
         branch = getattr(block, "point_branch", None)
         if branch is not None:
             for j, conv in enumerate(branch.convs):
-                layers[f"block {k} KPConv {j + 1}"] = conv
+                layers[f"block {k} KPConv {j + 1}"] = (conv, backbone.strides[k])
     return layers
 
 
@@ -441,7 +442,6 @@ def kpconv_layers(model: nn.Module) -> dict[str, nn.Module]:
 class NeighborhoodStats:
     """Neighbour counts of one KPConv layer summed over frames."""
 
-    stride: int = 1
     queries: int = 0
     used: int = 0
     within: int = 0
@@ -461,23 +461,11 @@ def neighborhood_stats(model: nn.Module, frames: Sequence[Frame]) -> dict[str, N
     """One pass over the frames, reading each KPConv's ``last_neighborhood`` after every frame."""
     layers = kpconv_layers(model)
     stats = {name: NeighborhoodStats() for name in layers}
-    strides: dict[str, int] = {}
-    hooks = [
-        layer.register_forward_hook(
-            lambda module, inputs, output, name=name: strides.__setitem__(name, getattr(output, "stride", 1))
-        )
-        for name, layer in layers.items()
-    ]
-    try:
-        for frame in frames:
-            model(frame.points, frame.batch_index, 1)
-            for name, layer in layers.items():
-                if layer.last_neighborhood is not None:
-                    stats[name].add(layer.last_neighborhood)
-                    stats[name].stride = strides.get(name, 1)
-    finally:
-        for hook in hooks:
-            hook.remove()
+    for frame in frames:
+        model(frame.points, frame.batch_index, 1)
+        for name, (layer, _) in layers.items():
+            if layer.last_neighborhood is not None:
+                stats[name].add(layer.last_neighborhood)
     return stats
 
 
@@ -496,9 +484,9 @@ def print_neighborhoods(name: str, model: nn.Module, stats: dict[str, Neighborho
         f"{'within r':>10}{'truncated':>11}"
     )
     for label, st in stats.items():
-        layer = layers[label]
+        layer, stride = layers[label]
         lattice = isinstance(layer, SparseKPConv)
-        cell = geometry.cell_size * st.stride if lattice else math.nan
+        cell = geometry.cell_size * stride if lattice else math.nan
         disc = len(disc_offsets(layer.radius, cell)) if lattice else math.nan
         cap = layer.max_neighbors if layer.max_neighbors is not None else "none"
         mean = st.used / st.queries if st.queries else math.nan

@@ -122,10 +122,12 @@ def kernel_points(
 
 
 def influence_table(offsets: Tensor, kernel: Tensor, sigma: float) -> Tensor:
-    """[O, K] linear influences h = max(0, 1 - ||d - x_k|| / sigma) of offsets ``d`` [O, 2] (metres)
-    on kernel points ``kernel`` [K, 2] (metres), in the dtype of ``offsets``."""
-    diff = offsets[:, None, :] - kernel.to(offsets.dtype)[None, :, :]
-    return (1.0 - diff.norm(dim=-1) / sigma).clamp_min(0.0)
+    """[O, K] linear influences h = max(0, 1 - ||d - x_k|| / sigma) of 2D offsets ``d`` [O, 2]
+    (metres; support - query) on kernel points ``kernel`` [K, 2] (metres), in the dtype of ``offsets``."""
+    kp = kernel.to(offsets.dtype)
+    # hypot of the two [O, K] differences: no [O, K, 2] temporary
+    dist = torch.hypot(offsets[:, 0, None] - kp[:, 0], offsets[:, 1, None] - kp[:, 1])
+    return dist.div_(-sigma).add_(1.0).clamp_min_(0.0)
 
 
 class NeighborhoodCounts(NamedTuple):
@@ -231,10 +233,7 @@ class KPConv(nn.Module):
     def influence(self, query_xy: Tensor, support_xy: Tensor, pairs: RadiusPairs) -> Tensor:
         """[P, K] linear influence h of each pair's support on each kernel point."""
         rel = support_xy.index_select(0, pairs.support) - query_xy.index_select(0, pairs.query)  # [P, 2]
-        kp = self.kernel_points.to(rel.dtype)
-        # hypot of the two [P, K] differences: no [P, K, 2] temporary
-        dist = torch.hypot(rel[:, 0, None] - kp[:, 0], rel[:, 1, None] - kp[:, 1])
-        return dist.div_(-self.sigma).add_(1.0).clamp_min_(0.0)
+        return influence_table(rel, self.kernel_points, self.sigma)
 
     def aggregate(
         self, support_features: Tensor, pairs: RadiusPairs, influence: Tensor, num_queries: int
@@ -350,32 +349,22 @@ class SparseKPConv(KPConv):
         rows, _ = self.influences(spacing, grid.features.device, grid.features.dtype)
 
         def build() -> tuple[RuleBook, NeighborhoodCounts]:
-            offsets = _disc(self.radius, spacing)
-            same = into is None or into.coords is grid.coords
-            if same or self.max_neighbors is None:
-                full = offset_rulebook(
-                    grid.coords,
-                    target.coords,
-                    grid.spatial_shape,
-                    offsets,
-                    identity=same,
-                    max_per_output=self.max_neighbors,
-                )
-                used = full.pairs_per_output()
-            else:
-                # A cap ranks the neighbours among all of ``into``'s sites (the zeros included), so
-                # the pairs are chosen there and then restricted to ``grid``'s sites: the same
-                # result as the capped KPConv on the padded grid.
-                full = offset_rulebook(
-                    target.coords,
-                    target.coords,
-                    grid.spatial_shape,
-                    offsets,
-                    max_per_output=self.max_neighbors,
-                )
-                used = full.pairs_per_output()
-                to_grid = lookup_sorted(grid.keys(), target.keys())
-                full = full.restrict_inputs(to_grid, grid.num_sites)
+            # A cap ranks the neighbours among all of ``into``'s sites (the zeros included): then the
+            # pairs are chosen there and restricted to ``grid``'s sites afterwards, the same result
+            # as the capped KPConv on the padded grid.
+            rank_in_target = self.max_neighbors is not None and target.coords is not grid.coords
+            source = target if rank_in_target else grid
+            full = offset_rulebook(
+                source.coords,
+                target.coords,
+                grid.spatial_shape,
+                _disc(self.radius, spacing),
+                identity=source.coords is target.coords,
+                max_per_output=self.max_neighbors,
+            )
+            used = full.pairs_per_output()
+            if rank_in_target:
+                full = full.restrict_inputs(lookup_sorted(grid.keys(), target.keys()), grid.num_sites)
             counts = NeighborhoodCounts(used, used if full.candidates is None else full.candidates)
             return full.select_offsets(rows), counts
 

@@ -104,8 +104,7 @@ class RuleBook:
     :func:`offset_rulebook` they are the rows of the offsets it was given.
 
     Attributes:
-        in_index: [P] int64 input site of each active pair, pairs grouped by offset (and by
-            increasing output site within an offset).
+        in_index: [P] int64 input site of each active pair, pairs grouped by offset.
         out_index: [P] int64 output site of each active pair.
         counts: number of pairs of each offset (python ints, K of them): offset k owns the slice
             ``sum(counts[:k]) : sum(counts[:k + 1])`` of ``in_index`` / ``out_index``.
@@ -145,11 +144,7 @@ class RuleBook:
                 dtype=torch.int64,
                 device=self.in_index.device,
             )
-            k_idx = torch.repeat_interleave(
-                torch.arange(self.kernel_volume, device=self.in_index.device),
-                torch.tensor(self.counts, device=self.in_index.device),
-            )
-            table[self.out_index, k_idx] = self.in_index
+            table[self.out_index, self.pair_offsets()] = self.in_index
             self._table.append(table)
         return self._table[0]
 
@@ -158,6 +153,13 @@ class RuleBook:
         start = sum(self.counts[:k])
         stop = start + self.counts[k]
         return self.in_index[start:stop], self.out_index[start:stop]
+
+    def pair_offsets(self) -> Tensor:
+        """[P] int64 offset of each pair (from ``counts``)."""
+        device = self.in_index.device
+        return torch.repeat_interleave(
+            torch.arange(self.kernel_volume, device=device), torch.tensor(self.counts, device=device)
+        )
 
     def pairs_per_output(self) -> Tensor:
         """[M_out] int64 number of pairs (inputs used) of each output site."""
@@ -195,11 +197,7 @@ class RuleBook:
         """
         new_in = mapping.index_select(0, self.in_index)
         keep = new_in < num_inputs
-        device = self.in_index.device
-        k_idx = torch.repeat_interleave(
-            torch.arange(self.kernel_volume, device=device), torch.tensor(self.counts, device=device)
-        )
-        counts = torch.bincount(k_idx[keep], minlength=self.kernel_volume).tolist()
+        counts = torch.bincount(self.pair_offsets()[keep], minlength=self.kernel_volume).tolist()
         return RuleBook(
             new_in[keep],
             self.out_index[keep],
@@ -275,6 +273,12 @@ def disc_offsets(radius: float, cell_size: float, device: torch.device | None = 
 _LOOKUP_CHUNK = 1 << 23
 
 
+def _centre_offset(offsets: Tensor) -> int | None:
+    """Row of (0, 0) in ``offsets`` [K, 2], or None."""
+    centre = ((offsets[:, 0] == 0) & (offsets[:, 1] == 0)).nonzero()
+    return int(centre[0, 0]) if centre.numel() else None
+
+
 def _row_intervals(offsets: Tensor) -> tuple[Tensor, Tensor, Tensor] | None:
     """(di [R], first dj [R], last dj [R]) if every row di of ``offsets`` is a contiguous run of dj
     (a disc, a square kernel); None otherwise."""
@@ -296,7 +300,7 @@ def _interval_pairs(
     rows: Tensor,
     first: Tensor,
     last: Tensor,
-) -> tuple[Tensor, Tensor]:
+) -> tuple[Tensor, Tensor, Tensor]:
     """All (base, target) pairs with target - base in the offset set given by row intervals.
 
     For each base site and each kernel row di, the targets of row i + di with j + first <= j' <=
@@ -393,10 +397,7 @@ def offset_rulebook(
     small = torch.int32 if n_off < 2**31 else torch.int64
     order = torch.sort(k_idx.to(small), stable=True).indices
     counts = tuple(torch.bincount(k_idx, minlength=n_off).tolist())
-    identity_offset = None
-    if identity:
-        centre = ((offsets[:, 0] == 0) & (offsets[:, 1] == 0)).nonzero()
-        identity_offset = int(centre[0, 0]) if centre.numel() else None
+    identity_offset = _centre_offset(offsets) if identity else None
     return RuleBook(
         s_idx.index_select(0, order), o_idx.index_select(0, order), counts, m_in, m_out, identity_offset
     )
@@ -413,8 +414,7 @@ def _shifted_key_rulebook(
     """:func:`offset_rulebook` by shifted keys, ``key(o + d) = key(o) + di * W + dj``: one look-up per
     site and offset (any offset set, and the ranks of a cap); a shift that leaves the grid wraps
     into another row or sample and is rejected on the pairs found (before ranking, for a cap)."""
-    device = out_coords.device
-    offsets = offsets.to(device)
+    device = out_coords.device  # offsets are on it (offset_rulebook)
     m_in, m_out, n_off = in_coords.shape[0], out_coords.shape[0], offsets.shape[0]
     in_keys = linear_keys(in_coords, spatial_shape)
     out_keys = in_keys if identity else linear_keys(out_coords, spatial_shape)
@@ -457,10 +457,7 @@ def _shifted_key_rulebook(
             keep = ok.nonzero().squeeze(1)
             in_index, out_index, k_all = in_index[keep], out_index[keep], k_all[keep]
     counts = tuple(torch.bincount(k_all, minlength=n_off).tolist())
-    identity_offset = None
-    if identity:
-        centre = ((offsets[:, 0] == 0) & (offsets[:, 1] == 0)).nonzero()
-        identity_offset = int(centre[0, 0]) if centre.numel() else None
+    identity_offset = _centre_offset(offsets) if identity else None
     return RuleBook(
         in_index,
         out_index,

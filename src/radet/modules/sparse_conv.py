@@ -223,21 +223,18 @@ class SubMConv2d(_ConvBase):
 
     def rulebook(self, grid: SparseGrid, into: SparseGrid | None = None) -> RuleBook:
         """The rule book from ``grid``'s sites to ``into``'s (default: ``grid``'s own)."""
-        into = grid if into is None else into
-        offsets = lambda: kernel_offsets(self.kernel_size, self.dilation, grid.coords.device)  # noqa: E731
-        if into.coords is grid.coords:
+        key = ("subm", self.kernel_size, self.dilation)
+        if into is None or into.coords is grid.coords:
             return grid.cache.get(
                 grid.coords,
-                ("subm", self.kernel_size, self.dilation),
+                key,
                 lambda: submanifold_rulebook(
                     grid.coords, grid.spatial_shape, self.kernel_size, self.dilation
                 ),
             )
+        offsets = kernel_offsets(self.kernel_size, self.dilation, grid.coords.device)
         return rulebook_into(
-            grid,
-            into,
-            ("subm", self.kernel_size, self.dilation),
-            lambda: offset_rulebook(grid.coords, into.coords, grid.spatial_shape, offsets()),
+            grid, into, key, lambda: offset_rulebook(grid.coords, into.coords, grid.spatial_shape, offsets)
         )
 
     def forward(self, grid: SparseGrid, into: SparseGrid | None = None) -> SparseGrid:
