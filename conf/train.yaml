@@ -18,6 +18,9 @@ task_name: train
 seed: 0
 # Resume: a checkpoint path (e.g. .../checkpoints/last.ckpt); the step count continues.
 ckpt_path: null
+# true: a run folder with metrics.json is not rerun; one with checkpoints/last.ckpt continues from it
+# (the reference sweep's job folders are named by their overrides, so a rerun finds them: radet/train.py).
+resume: false
 # The metric a sweeper optimises (returned by radet.train.main). `test` (test the best checkpoint after
 # fit) and `fps_frames` (val frames timed for the FPS in metrics.json) are the schedule's (conf/schedule).
 optimized_metric: val/car_AP_4.0

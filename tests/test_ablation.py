@@ -46,7 +46,13 @@ def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def sweep(
-    tmp: Path, data_dir: Path, overrides: list[str], timeout: float = 600, sweep_dir: bool = True
+    tmp: Path,
+    data_dir: Path,
+    overrides: list[str],
+    timeout: float = 600,
+    sweep_dir: bool = True,
+    experiment: str = "ablation_smoke",
+    limits: list[str] = TINY,
 ) -> tuple[Path, str, subprocess.CompletedProcess]:
     """Run the smoke ablation multirun with ``overrides``: (its folder, output, process).
 
@@ -57,15 +63,15 @@ def sweep(
     env.pop("RADET_TRACEBACK", None)
     # One thread: on a shared 2-core machine two OpenMP threads made these tiny jobs up to ~8x slower.
     env["OMP_NUM_THREADS"] = "1"
-    command = [sys.executable, "-m", "radet.train", "-m", "experiment=ablation_smoke"]
+    command = [sys.executable, "-m", "radet.train", "-m", f"experiment={experiment}"]
     command += [f"hydra.sweep.dir={tmp / 'sweep'}"] if sweep_dir else []
     done = subprocess.run(
-        [*command, *TINY, *overrides], cwd=tmp, env=env, capture_output=True, text=True, timeout=timeout
+        [*command, *limits, *overrides], cwd=tmp, env=env, capture_output=True, text=True, timeout=timeout
     )
     output = f"exit status {done.returncode}\n{done.stdout[-4000:]}\n{done.stderr[-4000:]}"
     if sweep_dir:
         return tmp / "sweep", output, done
-    folders = sorted((tmp / "logs" / "ablation_smoke" / "multiruns").glob("*_*"))
+    folders = sorted((tmp / "logs" / experiment / "multiruns").glob("*_*"))
     assert len(folders) == 1, output
     return folders[0], output, done
 
@@ -110,6 +116,29 @@ def test_ablation_smoke_is_smoke_swept_like_the_ablation() -> None:
     assert swept.model.backbone.channels == smoke.model.backbone.channels == [16, 24, 32]
     assert swept.trainer.max_epochs == 1 and swept.task_name == "ablation_smoke"
     assert swept.hydra.callbacks.job_status._target_ == "radet.lit.callbacks.JobStatusCallback"
+
+
+def test_reference_embedded_sweeps_every_variant_by_three_seeds_on_a_hold_out_set() -> None:
+    from radet.variants import model_choices
+
+    cfg = compose_hydra(["experiment=reference_embedded"])
+    params = cfg.hydra.sweeper.params
+    assert list(params) == ["seed", "model"]  # seed outer: a sweep stopped early has whole tables
+    assert str(params.seed).split(",") == ["0", "1", "2"]
+    assert (
+        params.model.split(",")
+        == list(model_choices())
+        == [*VARIANTS, "pointpillars", "kpbev", "kppillarsbev"]
+    )
+    # make train's schedule on the embedded set, validated once after the last epoch
+    assert cfg.trainer.max_epochs == 2 and cfg.data.batch_size == 4
+    assert cfg.trainer.check_val_every_n_epoch == 2 and cfg.resume is True
+    assert cfg.data.root == "/data/synthetic" and cfg.data.generate.seed == 0
+    assert cfg.data.val_root == "/data/synthetic_holdout" and cfg.data.val_generate.seed == 1
+    # A fixed sweep folder and job folders named by their overrides: the same command finds them again.
+    hydra_node = OmegaConf.to_container(cfg.hydra, resolve=False)
+    assert hydra_node["sweep"]["dir"] == "${oc.env:RADET_OUTPUT_DIR,logs}/${task_name}/sweep"
+    assert hydra_node["sweep"]["subdir"] == "${hydra:runtime.choices.model}_seed${seed}"
 
 
 def test_slurm_launcher_config_extends_submitit_slurm() -> None:
@@ -171,6 +200,37 @@ def test_a_user_error_fails_its_job_only(tmp_path: Path, data_dir: Path) -> None
     failed = json.loads((sweep_dir / "0" / "failed.json").read_text())
     assert failed["error_type"] == "FileNotFoundError" and "/nonexistent/last.ckpt" in failed["error"]
     assert (sweep_dir / "1" / "metrics.json").is_file(), output
+
+
+def test_the_reference_sweep_resumes_and_reports_strictly(tmp_path: Path) -> None:
+    """experiment=reference_embedded at smoke size, run twice: the second run trains nothing (every job
+    folder, named by its overrides, has its metrics.json) and the report finds every job."""
+    small = [
+        "model=spp_sscn,skpp_sscn",
+        "seed=0",
+        "data.generate.scenes=2",
+        "data.generate.duration=2.0",
+        "data.val_generate.scenes=2",
+        "data.val_generate.duration=2.0",
+        "data.val_split=mini_val",
+    ]
+    data_dir = tmp_path / "data"
+    limits = [f"+{x}" if x.startswith("trainer.") else x for x in TINY]  # smoke's keys, absent here
+    run = {"experiment": "reference_embedded", "limits": limits}
+    sweep_dir, output, done = sweep(tmp_path, data_dir, small, **run)
+    assert done.returncode == 0, output
+    jobs = sorted(p.name for p in sweep_dir.iterdir() if p.is_dir())
+    assert jobs == ["skpp_sscn_seed0", "spp_sscn_seed0"], jobs
+    written = {name: (sweep_dir / name / "metrics.json").stat().st_mtime_ns for name in jobs}
+    assert (data_dir / "synthetic_holdout" / "v1.0-mini").is_dir()
+    _, output, done = sweep(tmp_path, data_dir, small, **run)
+    assert done.returncode == 0, output
+    assert output.count("the job is done and is not rerun") == 2, output
+    assert {name: (sweep_dir / name / "metrics.json").stat().st_mtime_ns for name in jobs} == written
+    assert report_main([str(sweep_dir), "--strict", "--out", str(tmp_path / "table.md")]) == 0
+    rows, notes = read_csv_report(sweep_dir, tmp_path / "table.csv")
+    assert list(rows) == ["spp_sscn", "skpp_sscn"] and all(r["n"] == "1" for r in rows.values())
+    assert any("2 jobs, 2 ok, 0 failed, 0 missing" in x for x in notes), notes
 
 
 @pytest.mark.slow

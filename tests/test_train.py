@@ -135,6 +135,36 @@ def test_a_resumed_run_equals_the_uninterrupted_one(tmp_path: Path, data_dir: Pa
     assert a.keys() == b.keys() and all(torch.allclose(a[k].float(), b[k].float(), atol=1e-6) for k in a)
 
 
+def test_resume_true_skips_a_finished_job_and_continues_an_interrupted_one(
+    tmp_path: Path, data_dir: Path, monkeypatch
+) -> None:
+    """The reference sweep's restart rule (resume=true) in one run folder: interrupted after epoch 1 (no
+    metrics.json) it continues from checkpoints/last.ckpt; finished, it is not trained again."""
+    import lightning as L
+
+    from radet.errors import ConfigError
+
+    run = tmp_path / "job" / "run"
+    common = [*two_epochs_with_checkpoints(run / "checkpoints"), "resume=true"]
+    with monkeypatch.context() as patch:
+        stop_after_the_first_epoch(patch)
+        first = train(compose_train(tmp_path / "job", common, data_dir))
+    assert first["global_step"] == 3 and first["epochs"] == 1
+    (run / "metrics.json").unlink()  # as a job killed before its end leaves it
+    continued = train(compose_train(tmp_path / "job", common, data_dir))
+    assert continued["global_step"] == 6 and continued["epochs"] == 2 and "val/car_AP_4.0" in continued["val"]
+    assert json.loads((run / "metrics.json").read_text())["global_step"] == 6
+    with monkeypatch.context() as patch:  # finished: no Trainer is even asked to fit
+        patch.setattr(L.Trainer, "fit", lambda *a, **k: pytest.fail("a finished job was trained again"))
+        again = train(compose_train(tmp_path / "job", common, data_dir))
+    assert again == json.loads((run / "metrics.json").read_text())
+    # The folder of another job (another seed) is refused, not silently reported as this one.
+    with pytest.raises(ConfigError, match=r"metrics.json is of model spp_sscn seed 0, this job is .* seed 7"):
+        train(compose_train(tmp_path / "job", [*common, "seed=7"], data_dir))
+    with pytest.raises(ConfigError, match=r"was written with the overrides .* this job has .*'fps_frames=1'"):
+        train(compose_train(tmp_path / "job", [*common, "fps_frames=1"], data_dir))
+
+
 def test_same_seed_same_metrics(tmp_path: Path, data_dir: Path) -> None:
     common = ["experiment=smoke", "model=skpp_sscn", "test=false", "fps_frames=0", "seed=3"]
     a = train(compose_train(tmp_path / "a", common, data_dir))

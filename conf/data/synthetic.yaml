@@ -25,3 +25,7 @@ generate:
   seed: 0
   scenes: 10
   duration: 20.0
+# A hold-out set for val / test (train reads `root`): its root and, for a synthetic one, its generator
+# kwargs (another `seed`). experiment=reference_embedded sets both; null: val and test read `root`.
+val_root: null
+val_generate: null

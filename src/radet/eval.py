@@ -213,7 +213,7 @@ def evaluate(cfg: DictConfig, overrides: Sequence[str] | None = None) -> dict[st
     from nuscenes.eval.common.config import config_factory
     from nuscenes.eval.detection.evaluate import DetectionEval
 
-    nusc = NuScenes(version=datamodule.version, dataroot=str(datamodule.root), verbose=False)
+    nusc = NuScenes(version=datamodule.version, dataroot=str(dataset.root), verbose=False)
     devkit = DetectionEval(
         nusc,
         config_factory(EVAL_CONFIG),

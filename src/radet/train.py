@@ -5,6 +5,10 @@ Thin entry point in the lightning-hydra-template way: everything is built from t
 of a multirun) receives the checkpoints, the logger files and ``metrics.json`` (final val and test
 metrics, parameter count, FPS on the val split). ``main`` returns ``cfg.optimized_metric`` for sweepers.
 
+``resume=true`` makes a job restartable in place (the reference sweep sets it, with job folders named by
+their overrides): a run folder that already has ``metrics.json`` is not rerun (its metrics are returned),
+and one with ``checkpoints/last.ckpt`` but no ``metrics.json`` (killed mid-training) continues from it.
+
 User errors (missing dataset root, wrong version folder, bad radar file, checkpoint of another
 model, NaN loss) end the run with one line on stderr; ``RADET_TRACEBACK=1`` shows the traceback. In a
 multirun they fail that job only (Hydra runs the other jobs, then exits with status 1).
@@ -12,16 +16,20 @@ multirun they fail that job only (Hydra runs the other jobs, then exits with sta
 
 from __future__ import annotations
 
+import json
 import logging
+import time
 from pathlib import Path
 from typing import Any
 
 import hydra
 import lightning as L
 import torch
+from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
 from radet.cli import METRICS_FILE, instantiate_all, model_parts, run_entry, write_metrics
+from radet.errors import ConfigError
 from radet.lit.detector import RadarDetector
 from radet.lit.fps import measure_fps
 from radet.paths import config_dir
@@ -33,8 +41,58 @@ def _scalars(metrics: dict[str, Any], prefix: str) -> dict[str, float]:
     return {k: float(v) for k, v in metrics.items() if k.startswith(prefix)}
 
 
+def task_overrides() -> list[str]:
+    """The run's command-line (and sweep) overrides, sorted; empty outside a Hydra run."""
+    if not HydraConfig.initialized():
+        return []
+    return sorted(str(o) for o in HydraConfig.get().overrides.task)
+
+
+def finished_run(
+    output_dir: Path, model: str, seed: int | None, overrides: list[str]
+) -> dict[str, Any] | None:
+    """The ``metrics.json`` of a run folder that finished already (None if it has none).
+
+    Raises ``ConfigError`` when that file is of another model, seed or set of overrides: the folder
+    belongs to another job, whose numbers must not be reported as this one's.
+    """
+    path = output_dir / METRICS_FILE
+    if not path.is_file():
+        return None
+    try:
+        content = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise ConfigError(f"{path}: unreadable ({error}); delete it to rerun this job") from None
+    found = (content.get("model"), content.get("seed"))
+    if found != (model, seed):
+        raise ConfigError(
+            f"{path} is of model {found[0]} seed {found[1]}, this job is model {model} seed {seed}: "
+            "the run folder belongs to another job (resume=true reuses a folder only for the same job)"
+        )
+    stored = content.get("overrides")
+    if stored is not None and sorted(stored) != overrides:
+        raise ConfigError(
+            f"{path} was written with the overrides {sorted(stored)}, this job has {overrides}: "
+            "give this sweep another hydra.sweep.dir (or delete the folder to rerun it)"
+        )
+    return content
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) one model; returns the content written to ``metrics.json``."""
+    started = time.perf_counter()
+    output_dir = Path(cfg.paths.output_dir)
+    ckpt_path = cfg.get("ckpt_path")
+    overrides = task_overrides()
+    if cfg.get("resume"):
+        done = finished_run(output_dir, cfg.model.name, cfg.get("seed"), overrides)
+        if done is not None:
+            log.info("%s exists: the job is done and is not rerun (resume=true)", output_dir / METRICS_FILE)
+            return done
+        last = output_dir / "checkpoints" / "last.ckpt"
+        if ckpt_path is None and last.is_file():
+            log.info("continuing the interrupted run from %s (resume=true)", last)
+            ckpt_path = str(last)
     if cfg.get("seed") is not None:
         L.seed_everything(cfg.seed, workers=True)
     datamodule = hydra.utils.instantiate(cfg.data)
@@ -48,7 +106,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         for logger in loggers:
             logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
 
-    trainer.fit(module, datamodule=datamodule, ckpt_path=cfg.get("ckpt_path"))
+    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+    if not _scalars(trainer.callback_metrics, "val/"):
+        # A resumed run whose checkpoint had finished training (killed after fit) fits nothing more.
+        trainer.validate(module, datamodule=datamodule, verbose=False)
     content: dict[str, Any] = {
         "model": cfg.model.name,
         **model_parts(),  # renderer, backbone: the report labels an unlisted variant by them
@@ -57,6 +118,8 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         "global_step": trainer.global_step,
         "parameters": sum(p.numel() for p in module.net.parameters()),
         "val": _scalars(trainer.callback_metrics, "val/"),
+        "val_data": {"root": str(datamodule.roots["val"]), "split": datamodule.splits["val"]},
+        "overrides": overrides,
     }
     if cfg.get("test"):
         checkpoint = getattr(trainer.checkpoint_callback, "best_model_path", "") or None
@@ -66,8 +129,11 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if trainer.is_global_zero and cfg.get("fps_frames", 0) > 0:
         fps = measure_fps(module.net, datamodule.datasets["val"], device=module.device, frames=cfg.fps_frames)
         content["fps"] = fps.as_dict()
+    content["wall_s"] = (
+        time.perf_counter() - started
+    )  # this run's fit, test and FPS (a resumed run: its part)
     if trainer.is_global_zero:
-        write_metrics(Path(cfg.paths.output_dir) / METRICS_FILE, content)
+        write_metrics(output_dir / METRICS_FILE, content)
     return content
 
 

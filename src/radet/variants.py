@@ -88,8 +88,11 @@ def find_variant(name: str) -> Variant | None:
 
 
 def sweep_list(table: int | str) -> str:
-    """A table's ``model=`` choices as a Hydra sweep value (``spp_sscn,skpbev_sscn,...``)."""
-    names = model_choices(int(table))
+    """A table's ``model=`` choices as a Hydra sweep value (``spp_sscn,skpbev_sscn,...``).
+
+    ``table="all"``: every listed variant (Table I's, then the dense ones of Table II), each once.
+    """
+    names = model_choices(None if str(table) == "all" else int(table))
     if not names:
         raise ValueError(f"no variants listed for table {table} in radet.variants.VARIANTS")
     return ",".join(names)

@@ -7,6 +7,11 @@ caches. RCS noise is applied to the train split only; global augmentations are o
 ``augment`` is given. The transforms' randomness is keyed by (seed, epoch, sample index): call
 ``set_epoch`` at the start of each training epoch (the LightningModule does) for new noise
 per epoch, reproducible for a seed.
+
+A hold-out set: ``val_root`` (with ``val_generate`` for a synthetic one) is a second dataset that the
+val and test splits are read from, while training reads ``root``. For the embedded set it is the same
+generator with another world seed (``experiment=reference_embedded``), so that the reported numbers are not
+measured on scenes drawn together with the training scenes.
 """
 
 from __future__ import annotations
@@ -87,6 +92,9 @@ class RadarDataModule(L.LightningDataModule):
             write the synthetic set into ``root`` when it is absent; None for real data.
         seed: seed of the training transforms. cache_dir: index cache folder.
         on_bad_file / on_empty: see :class:`NuScenesRadarDataset`.
+        val_root: dataset root of the val and test splits (a hold-out set, same ``version``), or None
+            for ``root``. val_generate: generator kwargs that write ``val_root`` when it is absent; its
+            ``seed`` must differ from ``generate``'s (else the hold-out would repeat the training scenes).
     """
 
     def __init__(
@@ -112,6 +120,8 @@ class RadarDataModule(L.LightningDataModule):
         cache_dir: str | None = None,
         on_bad_file: str = "error",
         on_empty: str = "keep",
+        val_root: str | None = None,
+        val_generate: dict[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if root is None or str(root) in ("", "???"):
@@ -119,6 +129,9 @@ class RadarDataModule(L.LightningDataModule):
                 "data.root is not set: export NUSCENES_ROOT=/path/to/nuscenes or pass data.root=..."
             )
         self.root = Path(root)
+        self.val_root = Path(val_root) if val_root not in (None, "") else self.root
+        #: The dataset root each split is read from (train: ``root``; val, test: ``val_root``).
+        self.roots = {"train": self.root, "val": self.val_root, "test": self.val_root}
         self.version = version
         self.splits = {"train": train_split, "val": val_split, "test": test_split or val_split}
         self.nsweeps = nsweeps
@@ -134,6 +147,8 @@ class RadarDataModule(L.LightningDataModule):
         self.pin_memory = pin_memory
         self.persistent_workers = persistent_workers and num_workers > 0
         self.generate = dict(generate) if generate else None
+        self.val_generate = dict(val_generate) if val_generate else None
+        self._check_hold_out()
         self.seed = seed
         self.cache_dir = cache_dir
         self.on_bad_file, self.on_empty = on_bad_file, on_empty
@@ -154,21 +169,46 @@ class RadarDataModule(L.LightningDataModule):
             }
         )
 
-    def prepare_data(self) -> None:
-        """Generate the synthetic set if configured and absent; build the index caches (locked)."""
-        with file_lock(self.root.parent / f".{self.root.name}.lock"):
-            if not (self.root / self.version).is_dir():
-                if self.generate is None:
-                    raise FileNotFoundError(
-                        f"nuScenes version folder not found: {self.root / self.version} "
-                        "(set data.root / NUSCENES_ROOT and data.version, or use data=synthetic)"
-                    )
-                from radet.data.synthetic import generate
+    def _check_hold_out(self) -> None:
+        if self.val_root == self.root:
+            if self.val_generate is not None:
+                raise ConfigError(
+                    f"data.val_generate is set but data.val_root is data.root ({self.root}): "
+                    "give the hold-out set its own data.val_root"
+                )
+            return
+        if self.val_generate is not None and self.generate is not None:
+            seed, val_seed = self.generate.get("seed", 0), self.val_generate.get("seed", 0)
+            if seed == val_seed:
+                raise ConfigError(
+                    f"data.val_generate.seed={val_seed} equals data.generate.seed: the hold-out set "
+                    f"{self.val_root} would repeat the training scenes; give it another seed"
+                )
 
-                log.info("writing the synthetic dataset to %s (%s)", self.root, self.generate)
-                generate(self.root, overwrite=self.root.exists(), **self.generate)
-            for split in dict.fromkeys(self.splits.values()):
-                load_or_build_index(self.root, self.version, split, self.nsweeps, self.cache_dir)
+    def _split_names(self, root: Path) -> list[str]:
+        """The split names read from ``root`` (each once, in train / val / test order)."""
+        return list(dict.fromkeys(self.splits[s] for s in self.splits if self.roots[s] == root))
+
+    def prepare_data(self) -> None:
+        """Generate the synthetic set(s) if configured and absent; build the index caches (locked)."""
+        sources = {self.root: self.generate}
+        if self.val_root != self.root:
+            sources[self.val_root] = self.val_generate
+        for root, generator_kwargs in sources.items():
+            with file_lock(root.parent / f".{root.name}.lock"):
+                if not (root / self.version).is_dir():
+                    if generator_kwargs is None:
+                        key = "data.root" if root == self.root else "data.val_root"
+                        raise FileNotFoundError(
+                            f"nuScenes version folder not found: {root / self.version} "
+                            f"(set {key} and data.version, or use data=synthetic)"
+                        )
+                    from radet.data.synthetic import generate
+
+                    log.info("writing the synthetic dataset to %s (%s)", root, generator_kwargs)
+                    generate(root, overwrite=root.exists(), **generator_kwargs)
+                for split in self._split_names(root):
+                    load_or_build_index(root, self.version, split, self.nsweeps, self.cache_dir)
 
     def _dataset(self, stage: str) -> NuScenesRadarDataset:
         transforms = []
@@ -178,7 +218,7 @@ class RadarDataModule(L.LightningDataModule):
             if self.augment is not None:
                 transforms.append(GlobalAugment(**self.augment))
         return NuScenesRadarDataset(
-            self.root,
+            self.roots[stage],
             self.version,
             self.splits[stage],
             nsweeps=self.nsweeps,
