@@ -280,6 +280,33 @@ def test_table1_stays_the_default(multirun: Path, capsys) -> None:
     ]  # fmt: skip
 
 
+def test_only_table_leaves_out_other_tables_jobs_and_says_so(multirun: Path, capsys) -> None:
+    """A sweep over both tables (experiment=reference_embedded): --only-table prints the table's rows alone,
+    the best cells among them, and names the jobs left out; the bold SPP-SSCN extra no longer wins AP."""
+    assert main([str(multirun), "--table", "2", "--only-table"]) == 0
+    text = capsys.readouterr().out
+    _, body = _markdown_rows(text)
+    assert [r[0] for r in body] == list(METHODS)
+    means = {m: statistics.fmean(_ours(model)["ap4"]) for m, model in ROWS if _ours(model)["ap4"]}
+    assert [r[0] for r in body if r[2].startswith("**")] == [max(means, key=means.get)]
+    assert "- left out (--only-table): the jobs of spp_sscn, which have no row in this table" in text
+    assert main([str(multirun), "--table", "1", "--only-table"]) == 0
+    _, body = _markdown_rows(capsys.readouterr().out)
+    assert [f"{r[0]}-{r[1]}" for r in body] == ["SPP-SSCN", "SKPP-SSCN", "SKPP-DPVCN"]
+
+
+def test_notes_name_the_evaluation_set_and_the_jobs_wall_time(tmp_path: Path, write_job, capsys) -> None:
+    root = tmp_path / "multirun"
+    held_out = {"root": "/data/synthetic_holdout", "split": "mini_train"}
+    for seed, wall in enumerate((61.0, 59.0, 120.0)):
+        metrics = {**_metrics("skpp_sscn", seed, 0.4, 0.3, 30.0, 10.0), "val_data": held_out, "wall_s": wall}
+        write_job(root, seed, ["model=skpp_sscn", f"seed={seed}"], metrics)
+    assert main([str(root), "--table", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "car metrics of the val split (mini_train of /data/synthetic_holdout), mean" in text
+    assert "ours: wall time of the 3 jobs in the table: 4.0 min in all" in text
+
+
 # ------------------------------------------------------------------------------------- the paper's data
 def test_paper_table2_is_the_printed_table() -> None:
     paper = load_paper(table=2)

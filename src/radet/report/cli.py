@@ -33,6 +33,11 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     paper = parser.add_mutually_exclusive_group()
     paper.add_argument("--paper", type=Path, help="the paper's values (default: radet/paper_table<N>.json)")
     paper.add_argument("--no-paper", action="store_true", help="leave out the paper's columns")
+    parser.add_argument(
+        "--only-table",
+        action="store_true",
+        help="only the table's rows: leave out jobs of other variants (a sweep over both tables)",
+    )
     parser.add_argument("--strict", action="store_true", help="exit 1 when a job failed or is missing")
     return parser.parse_args(argv)
 
@@ -50,7 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: no job folders in {', '.join(map(str, args.dirs))}", file=sys.stderr)
         return 2
     spec = TABLES[args.table]
-    rows = summarise(jobs, args.split, paper, spec)
+    rows = summarise(jobs, args.split, paper, spec, only_table=args.only_table)
     text = render(rows, jobs, args.format, args.split, paper, args.dirs, spec)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)

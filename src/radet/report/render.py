@@ -11,7 +11,7 @@ from typing import Any
 
 from radet.report.jobs import Job
 from radet.report.spec import TABLE_1, Column, TableSpec
-from radet.report.table import Cell, Row, value_of
+from radet.report.table import Cell, Row, outside_table, value_of
 from radet.variants import find_variant
 
 #: How a single seed's (absent) standard deviation is printed, per format.
@@ -70,6 +70,28 @@ def _fps_devices(jobs: Sequence[Job]) -> str:
     return "; ".join(devices) if devices else "not measured"
 
 
+def _evaluated_on(jobs: Sequence[Job], split: str) -> str:
+    """Where the split's samples came from (``metrics.json``'s ``val_data``), when the jobs record it."""
+    if split != "val":
+        return ""
+    places = sorted(
+        {
+            f"{d.get('split')} of {d.get('root')}"
+            for j in jobs
+            if isinstance(d := j.metrics.get("val_data"), dict)
+        }
+    )
+    return f" ({'; '.join(places)})" if places else ""
+
+
+def _wall_time(jobs: Sequence[Job]) -> str | None:
+    """The jobs' recorded wall time (``metrics.json``'s ``wall_s``), total and by row, for the notes."""
+    times = [float(j.metrics["wall_s"]) for j in jobs if isinstance(j.metrics.get("wall_s"), int | float)]
+    if not times:
+        return None
+    return f"ours: wall time of the {len(times)} jobs in the table: {sum(times) / 60:.1f} min in all"
+
+
 def _headers(with_paper: bool, spec: TableSpec) -> list[str]:
     headers = [label.capitalize() for label in spec.labels] + ["n"]
     for column in spec.columns:
@@ -96,7 +118,8 @@ def render(
     counts = {s: sum(j.status == s for j in jobs) for s in ("ok", "failed", "missing")}
     notes = [
         f"ours: {', '.join(str(s) for s in sources) or 'jobs'}: {len(jobs)} jobs, {counts['ok']} ok, "
-        f"{counts['failed']} failed, {counts['missing']} missing; car metrics of the {split} split, mean ± "
+        f"{counts['failed']} failed, {counts['missing']} missing; car metrics of the {split} split"
+        f"{_evaluated_on(ok, split)}, mean ± "
         f"sample std (ddof=1) over the n seeds, '–' for one seed; best of ours in bold ({spec.best_rule()}); "
         "[k/n]: k of the n jobs had a value",
         f"ours: FPS at batch 1 on {_fps_devices(ok)}",
@@ -105,6 +128,16 @@ def render(
         notes.append(
             f"paper: {paper.get('title', 'paper')} ({paper.get('dataset', '')}, {paper.get('split', '')}); "
             f"n/a: not given; {DERIVED_MARK}: derived from the text"
+        )
+    shown = {id(j) for r in rows for j in r.jobs}
+    wall = _wall_time([j for j in ok if id(j) in shown])
+    if wall:
+        notes.append(wall + " (fit, validation and FPS; the sweep's own wall time is longer)")
+    shown_models = {r.model for r in rows}
+    left_out = [m for m in outside_table(ok, spec, paper) if m not in shown_models]
+    if left_out:
+        notes.append(
+            f"left out (--only-table): the jobs of {', '.join(left_out)}, which have no row in this table"
         )
     empty = [r for r in rows if r.n == 0]
     if empty:

@@ -15,7 +15,18 @@ from radet.report.jobs import Job
 from radet.report.spec import COLUMNS, TABLE_1, TABLES, Column, TableSpec
 from radet.variants import find_variant
 
-__all__ = ["COLUMNS", "PAPER_FILE", "Cell", "Column", "Row", "labels", "load_paper", "summarise", "value_of"]
+__all__ = [
+    "COLUMNS",
+    "PAPER_FILE",
+    "Cell",
+    "Column",
+    "Row",
+    "labels",
+    "load_paper",
+    "outside_table",
+    "summarise",
+    "value_of",
+]
 
 #: The paper's Table I, package data of ``radet`` (Table II: ``TABLES[2].paper_file``).
 PAPER_FILE = TABLE_1.paper_file
@@ -124,13 +135,24 @@ def _mark_best(rows: Sequence[Row], columns: Sequence[Column]) -> None:
             cell.best = round(cell.mean, column.digits) == best
 
 
+def outside_table(jobs: Sequence[Job], spec: TableSpec, paper: Mapping[str, Any] | None = None) -> list[str]:
+    """The models of the ok jobs that have no row in the table (sorted): ``--only-table`` leaves them out."""
+    table = set(spec.row_order(paper))
+    return sorted({j.model or "unknown" for j in jobs if j.status == "ok"} - table)
+
+
 def summarise(
-    jobs: Sequence[Job], split: str = "val", paper: Mapping[str, Any] | None = None, spec: TableSpec = TABLE_1
+    jobs: Sequence[Job],
+    split: str = "val",
+    paper: Mapping[str, Any] | None = None,
+    spec: TableSpec = TABLE_1,
+    only_table: bool = False,
 ) -> list[Row]:
     """Rows of the table, best cells marked.
 
     The table's rows in the paper's order (:meth:`TableSpec.row_order`; with ``spec.every_row`` also
-    those without jobs, n = 0), then the models of the jobs that are not in the table, sorted by name.
+    those without jobs, n = 0), then the models of the jobs that are not in the table, sorted by name
+    (left out with ``only_table``: a sweep over both tables reports each table's rows alone).
     """
     by_model: dict[str, list[Job]] = {}
     for job in jobs:
@@ -140,7 +162,8 @@ def summarise(
     methods = _by_name((paper or {}).get("methods", {}))
     table = spec.row_order(paper)
     order = [m for m in table if spec.every_row or m in by_model]
-    order += sorted(m for m in by_model if m not in table)
+    if not only_table:
+        order += sorted(m for m in by_model if m not in table)
     rows = []
     for model in order:
         group = sorted(by_model.get(model, []), key=lambda j: (j.seed is None, j.seed or 0, j.label))
