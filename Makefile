@@ -7,7 +7,7 @@ BIN    := $(VENV)/bin
 TORCH_PIN ?= torch==2.13.0
 STAMP  := $(VENV)/.radet-installed
 
-.PHONY: install test test-all train lint format data bench clean
+.PHONY: install test test-all train lint format data bench reference reference-report clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -28,6 +28,21 @@ test-all: $(STAMP)
 
 train: $(STAMP)
 	$(BIN)/python -m radet.train model=skpp_dpvcn $(ARGS)
+
+# The reference results on the embedded set (README "Reference results"): every variant x 3 seeds,
+# ~2 h on 2 cores; rerun to finish an interrupted sweep. Then the tables, CSVs and plots in docs/results.
+REFERENCE_SWEEP ?= logs/reference_embedded/sweep
+reference: $(STAMP)
+	$(BIN)/python -m radet.train -m experiment=reference_embedded $(ARGS)
+	$(MAKE) reference-report
+
+reference-report: $(STAMP)
+	for t in 1 2; do \
+	  $(BIN)/python -m radet.report $(REFERENCE_SWEEP) --table $$t --only-table --strict \
+	    --out docs/results/embedded_table$$t.md --plot docs/results/embedded_table$$t.png && \
+	  $(BIN)/python -m radet.report $(REFERENCE_SWEEP) --table $$t --only-table --strict \
+	    --format csv --out docs/results/embedded_table$$t.csv || exit 1; \
+	done
 
 # Write the embedded synthetic nuScenes-format dataset (the default `data=` choice).
 data: $(STAMP)

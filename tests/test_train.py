@@ -153,7 +153,9 @@ def test_resume_true_skips_a_finished_job_and_continues_an_interrupted_one(
     (run / "metrics.json").unlink()  # as a job killed before its end leaves it
     continued = train(compose_train(tmp_path / "job", common, data_dir))
     assert continued["global_step"] == 6 and continued["epochs"] == 2 and "val/car_AP_4.0" in continued["val"]
-    assert json.loads((run / "metrics.json").read_text())["global_step"] == 6
+    stored = json.loads((run / "metrics.json").read_text())
+    assert stored["global_step"] == 6 and "model=spp_sscn" in stored["overrides"]
+    assert not any(o.startswith("resume=") for o in stored["overrides"])  # adding resume=true: the same job
     with monkeypatch.context() as patch:  # finished: no Trainer is even asked to fit
         patch.setattr(L.Trainer, "fit", lambda *a, **k: pytest.fail("a finished job was trained again"))
         again = train(compose_train(tmp_path / "job", common, data_dir))

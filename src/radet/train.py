@@ -42,10 +42,13 @@ def _scalars(metrics: dict[str, Any], prefix: str) -> dict[str, float]:
 
 
 def task_overrides() -> list[str]:
-    """The run's command-line (and sweep) overrides, sorted; empty outside a Hydra run."""
+    """The run's command-line (and sweep) overrides but ``resume=``, sorted; empty outside a Hydra run.
+
+    ``resume`` is left out: finishing a run with ``resume=true`` added is the same job.
+    """
     if not HydraConfig.initialized():
         return []
-    return sorted(str(o) for o in HydraConfig.get().overrides.task)
+    return sorted(str(o) for o in HydraConfig.get().overrides.task if not str(o).startswith("resume="))
 
 
 def finished_run(

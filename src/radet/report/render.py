@@ -70,13 +70,21 @@ def _fps_devices(jobs: Sequence[Job]) -> str:
     return "; ".join(devices) if devices else "not measured"
 
 
+def _relative(path: Any) -> str:
+    """``path`` relative to the working folder when it lies inside it (reports travel between machines)."""
+    try:
+        return str(Path(str(path)).relative_to(Path.cwd()))
+    except ValueError:
+        return str(path)
+
+
 def _evaluated_on(jobs: Sequence[Job], split: str) -> str:
     """Where the split's samples came from (``metrics.json``'s ``val_data``), when the jobs record it."""
     if split != "val":
         return ""
     places = sorted(
         {
-            f"{d.get('split')} of {d.get('root')}"
+            f"{d.get('split')} of {_relative(d.get('root'))}"
             for j in jobs
             if isinstance(d := j.metrics.get("val_data"), dict)
         }
