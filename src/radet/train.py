@@ -5,9 +5,10 @@ Thin entry point in the lightning-hydra-template way: everything is built from t
 of a multirun) receives the checkpoints, the logger files and ``metrics.json`` (final val and test
 metrics, parameter count, FPS on the val split). ``main`` returns ``cfg.optimized_metric`` for sweepers.
 
-``resume=true`` makes a job restartable in place (the reference sweep sets it, with job folders named by
-their overrides): a run folder that already has ``metrics.json`` is not rerun (its metrics are returned),
-and one with ``checkpoints/last.ckpt`` but no ``metrics.json`` (killed mid-training) continues from it.
+``resume=true`` makes a job restartable in place (the reference sweep sets it, with job folders named
+``<model>_seed<seed>``): a run folder that already has ``metrics.json`` is not rerun (its metrics are
+returned), and one whose ModelCheckpoint left ``last.ckpt`` but no ``metrics.json`` (killed
+mid-training) continues from it.
 
 User errors (missing dataset root, wrong version folder, bad radar file, checkpoint of another
 model, NaN loss) end the run with one line on stderr; ``RADET_TRACEBACK=1`` shows the traceback. In a
@@ -81,6 +82,15 @@ def finished_run(
     return content
 
 
+def last_checkpoint(trainer: L.Trainer) -> str | None:
+    """The ``last.ckpt`` that the run's ModelCheckpoint (``callbacks.*.dirpath``) left, if it exists."""
+    callback = trainer.checkpoint_callback
+    if callback is None or not callback.dirpath:
+        return None
+    path = Path(callback.dirpath) / f"{callback.CHECKPOINT_NAME_LAST}{callback.FILE_EXTENSION}"
+    return str(path) if path.is_file() else None
+
+
 def train(cfg: DictConfig) -> dict[str, Any]:
     """Fit (and test) one model; returns the content written to ``metrics.json``."""
     started = time.perf_counter()
@@ -92,10 +102,6 @@ def train(cfg: DictConfig) -> dict[str, Any]:
         if done is not None:
             log.info("%s exists: the job is done and is not rerun (resume=true)", output_dir / METRICS_FILE)
             return done
-        last = output_dir / "checkpoints" / "last.ckpt"
-        if ckpt_path is None and last.is_file():
-            log.info("continuing the interrupted run from %s (resume=true)", last)
-            ckpt_path = str(last)
     if cfg.get("seed") is not None:
         L.seed_everything(cfg.seed, workers=True)
     datamodule = hydra.utils.instantiate(cfg.data)
@@ -108,6 +114,10 @@ def train(cfg: DictConfig) -> dict[str, Any]:
     if loggers:
         for logger in loggers:
             logger.log_hyperparams(OmegaConf.to_container(cfg, resolve=True))
+    if cfg.get("resume") and ckpt_path is None:
+        ckpt_path = last_checkpoint(trainer)
+        if ckpt_path is not None:
+            log.info("continuing the interrupted run from %s (resume=true)", ckpt_path)
 
     trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
     if not _scalars(trainer.callback_metrics, "val/"):

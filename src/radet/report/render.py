@@ -11,7 +11,7 @@ from typing import Any
 
 from radet.report.jobs import Job
 from radet.report.spec import TABLE_1, Column, TableSpec
-from radet.report.table import Cell, Row, outside_table, value_of
+from radet.report.table import Cell, Row, value_of
 from radet.variants import find_variant
 
 #: How a single seed's (absent) standard deviation is printed, per format.
@@ -93,7 +93,7 @@ def _evaluated_on(jobs: Sequence[Job], split: str) -> str:
 
 
 def _wall_time(jobs: Sequence[Job]) -> str | None:
-    """The jobs' recorded wall time (``metrics.json``'s ``wall_s``), total and by row, for the notes."""
+    """The jobs' recorded wall time (``metrics.json``'s ``wall_s``) in all, for the notes."""
     times = [float(j.metrics["wall_s"]) for j in jobs if isinstance(j.metrics.get("wall_s"), int | float)]
     if not times:
         return None
@@ -137,12 +137,10 @@ def render(
             f"paper: {paper.get('title', 'paper')} ({paper.get('dataset', '')}, {paper.get('split', '')}); "
             f"n/a: not given; {DERIVED_MARK}: derived from the text"
         )
-    shown = {id(j) for r in rows for j in r.jobs}
-    wall = _wall_time([j for j in ok if id(j) in shown])
+    wall = _wall_time([j for r in rows for j in r.jobs])
     if wall:
         notes.append(wall + " (fit, validation and FPS; the sweep's own wall time is longer)")
-    shown_models = {r.model for r in rows}
-    left_out = [m for m in outside_table(ok, spec, paper) if m not in shown_models]
+    left_out = sorted({j.model or "unknown" for j in ok} - {r.model for r in rows})  # only with --only-table
     if left_out:
         notes.append(
             f"left out (--only-table): the jobs of {', '.join(left_out)}, which have no row in this table"

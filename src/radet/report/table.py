@@ -15,18 +15,7 @@ from radet.report.jobs import Job
 from radet.report.spec import COLUMNS, TABLE_1, TABLES, Column, TableSpec
 from radet.variants import find_variant
 
-__all__ = [
-    "COLUMNS",
-    "PAPER_FILE",
-    "Cell",
-    "Column",
-    "Row",
-    "labels",
-    "load_paper",
-    "outside_table",
-    "summarise",
-    "value_of",
-]
+__all__ = ["COLUMNS", "PAPER_FILE", "Cell", "Column", "Row", "labels", "load_paper", "summarise", "value_of"]
 
 #: The paper's Table I, package data of ``radet`` (Table II: ``TABLES[2].paper_file``).
 PAPER_FILE = TABLE_1.paper_file
@@ -133,12 +122,6 @@ def _mark_best(rows: Sequence[Row], columns: Sequence[Column]) -> None:
         best = max(shown) if column.higher_is_better else min(shown)
         for cell in contenders:
             cell.best = round(cell.mean, column.digits) == best
-
-
-def outside_table(jobs: Sequence[Job], spec: TableSpec, paper: Mapping[str, Any] | None = None) -> list[str]:
-    """The models of the ok jobs that have no row in the table (sorted): ``--only-table`` leaves them out."""
-    table = set(spec.row_order(paper))
-    return sorted({j.model or "unknown" for j in jobs if j.status == "ok"} - table)
 
 
 def summarise(
