@@ -125,3 +125,12 @@ def smoke_run(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     checkpoint = root / "train" / "checkpoints" / "last.ckpt"
     assert checkpoint.is_file()
     return {"root": root, "checkpoint": checkpoint, "data_root": root / "data" / "synthetic-smoke"}
+
+
+@pytest.fixture(params=[False, True], ids=["eager", "graph"])
+def graph(request: pytest.FixtureRequest):
+    """Run a test in eager forms and again in graph mode (the export forms: radet.modules.graph_mode)."""
+    from radet.modules.graph_mode import graph_mode
+
+    with graph_mode(request.param):
+        yield request.param

@@ -11,6 +11,7 @@ import math
 import pytest
 import torch
 
+from radet.modules.graph_mode import graph_mode, in_graph_mode
 from radet.modules.kpconv import KPConv, SparseKPConv, kernel_points, radius_neighbors, radius_pairs
 from radet.modules.rulebook import disc_offsets, lookup_sorted, offset_rulebook
 from radet.modules.sparse import BEVGrid, SparseGrid, voxel_padding
@@ -85,7 +86,7 @@ def test_kernel_points_layout() -> None:
     assert b.shape == (15, 3) and b.norm(dim=1).max() <= 2.0 + 1e-12
 
 
-def test_radius_neighbors_equals_brute_force(device) -> None:
+def test_radius_neighbors_equals_brute_force(graph: bool, device) -> None:
     q_xy, q_b, s_xy, s_b = random_clouds(0, 60, 200, batch_size=3, extent=8.0)
     r = 1.5
     # exactly at the radius (exact in binary), and a query with nobody around
@@ -113,7 +114,7 @@ def test_radius_neighbors_equals_brute_force(device) -> None:
     assert by_query == expected_all
 
 
-def test_radius_neighbors_no_cross_batch_and_empty_sets() -> None:
+def test_radius_neighbors_no_cross_batch_and_empty_sets(graph: bool) -> None:
     xy = torch.tensor([[0.0, 0.0], [0.1, 0.0]])
     got = radius_neighbors(xy, torch.tensor([0, 1]), xy, torch.tensor([0, 1]), 1.0, 3)
     assert got.tolist() == [[0, 2, 2], [1, 2, 2]]
@@ -140,7 +141,7 @@ def test_radius_neighbors_memory_is_not_quadratic(max_numel_mode) -> None:
 
 
 @pytest.mark.parametrize("max_nb", [None, 6])
-def test_kpconv_equals_brute_force_and_gradients(max_nb, caplog, device) -> None:
+def test_kpconv_equals_brute_force_and_gradients(max_nb, caplog, graph: bool, device) -> None:
     q_xy, q_b, s_xy, s_b = random_clouds(1, 14, 40, batch_size=2, extent=3.0)
     r = 1.25
     s_xy[0], q_xy[0], s_b[0], q_b[0] = (
@@ -266,12 +267,30 @@ def _sparse_kpconv_case(stride: int, seed: int = 3, device: torch.device | str =
     return grid, GEOMETRY.cell_centres(coords[:, 1:], stride, dtype=F64), coords[:, 0]
 
 
-@pytest.mark.parametrize("form", ["disc", "kernel"])
+def _in_graph_mode_if(form: str, request: pytest.FixtureRequest) -> str:
+    """Enter graph mode for the rest of the test when ``form`` is "graph" (left at its end); returns the
+    layer's form."""
+    if form == "graph":
+        mode = graph_mode()
+        mode.__enter__()
+        request.addfinalizer(lambda: mode.__exit__(None, None, None))
+        return "disc"
+    return form
+
+
+@pytest.mark.parametrize("form", ["disc", "kernel", "graph"])
 @pytest.mark.parametrize(("stride", "max_nb"), [(1, None), (2, None), (1, 7), (8, None)])
-def test_sparse_kpconv_equals_brute_force_kpconv(stride: int, max_nb, form: str, caplog, device) -> None:
+def test_sparse_kpconv_equals_brute_force_kpconv(
+    stride: int, max_nb, form: str, caplog, request, device
+) -> None:
     grid, xy, b = _sparse_kpconv_case(stride, device=device)
     r = 2.25
-    conv = SparseKPConv(3, 5, radius=r, max_neighbors=max_nb, form=form).double().to(device)
+    layer_form = _in_graph_mode_if(form, request)
+    conv = SparseKPConv(3, 5, radius=r, max_neighbors=max_nb, form=layer_form).double().to(device)
+    if in_graph_mode() and max_nb is not None:  # graph mode (export) takes whole neighbourhoods only
+        with pytest.raises(ValueError, match="max_neighbors=null"):
+            conv(grid, GEOMETRY)
+        return
     feats = grid.features.clone().requires_grad_()
     with caplog.at_level("WARNING"):
         out = conv(grid.replace_features(feats), GEOMETRY)
@@ -292,15 +311,19 @@ def test_sparse_kpconv_equals_brute_force_kpconv(stride: int, max_nb, form: str,
     truncated = sum(c > max_nb for c in counts) / len(counts) if max_nb else 0.0
     assert summary["truncated"] == pytest.approx(truncated) and (truncated > 0) == (max_nb is not None)
     assert ("truncates" in caplog.text) == (max_nb is not None)
-    assert conv.last_form == form
+    assert conv.last_form == layer_form
 
 
-@pytest.mark.parametrize("form", ["disc", "kernel"])
-@pytest.mark.parametrize("max_nb", [None, 7])
-def test_sparse_kpconv_into_a_padded_grid_reads_only_the_unpadded_sites(max_nb, form: str, device) -> None:
+@pytest.mark.parametrize(
+    ("form", "max_nb"), [("disc", None), ("disc", 7), ("kernel", None), ("kernel", 7), ("graph", None)]
+)
+def test_sparse_kpconv_into_a_padded_grid_reads_only_the_unpadded_sites(
+    max_nb, form: str, request, device
+) -> None:
     grid, _, _ = _sparse_kpconv_case(1, seed=5, device=device)
     padded = voxel_padding(grid)  # zeros at the new sites
-    conv = SparseKPConv(3, 4, radius=1.8, max_neighbors=max_nb, form=form).double().to(device)
+    layer_form = _in_graph_mode_if(form, request)
+    conv = SparseKPConv(3, 4, radius=1.8, max_neighbors=max_nb, form=layer_form).double().to(device)
     feats = grid.features.clone().requires_grad_()
     skipping = conv(grid.replace_features(feats), GEOMETRY, into=padded)
     plain = conv(padded, GEOMETRY)
@@ -318,7 +341,8 @@ def test_sparse_kpconv_into_a_padded_grid_reads_only_the_unpadded_sites(max_nb, 
     torch.testing.assert_close(feats.grad, padded_feats.grad[at_grid_sites], rtol=1e-10, atol=1e-10)
     # the skipping rule book gathers only from the unpadded sites
     rb, _ = conv.rulebook(grid, GEOMETRY, into=padded)
-    assert rb.num_inputs == grid.num_sites and rb.num_pairs < conv.rulebook(padded, GEOMETRY)[0].num_pairs
+    pairs = (rb.pairs_per_output().sum(), conv.rulebook(padded, GEOMETRY)[0].pairs_per_output().sum())
+    assert rb.num_inputs == grid.num_sites and pairs[0] < pairs[1]
 
 
 def test_sparse_kpconv_influences_follow_loaded_kernel_points_not_in_place_broadcasts() -> None:

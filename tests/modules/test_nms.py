@@ -12,7 +12,8 @@ from shapely import affinity
 from shapely.geometry import Polygon
 from shapely.geometry import box as shapely_box
 
-from radet.modules.nms import batched_nms_rotated, nms_rotated
+from radet.modules.graph_mode import graph_mode
+from radet.modules.nms import batched_nms_rotated, batched_nms_rotated_mask, nms_rotated
 
 F64 = torch.float64
 
@@ -154,3 +155,26 @@ def test_batched_nms_equals_per_class_brute_force(device):
     assert result == expected
     # Class-agnostic NMS keeps fewer here, so the per-class split is what the test exercises.
     assert len(nms_rotated(boxes, scores, threshold)) < len(result)
+
+
+@pytest.mark.parametrize("graph", [False, True])
+def test_fixed_size_nms_equals_per_class_brute_force_on_the_valid_candidates(graph: bool):
+    """The graph-mode NMS (fixed sizes: a validity mask instead of a compaction) keeps, in score order,
+    what the textbook greedy NMS per class keeps of the valid candidates (shapely IoU)."""
+    boxes, scores = clustered_boxes(90, seed=6)
+    generator = torch.Generator().manual_seed(7)
+    labels = torch.randint(0, 3, (90,), generator=generator)
+    valid = torch.rand(90, generator=generator) < 0.7
+    threshold = 0.3
+    iou, score_list = shapely_iou_matrix(boxes.tolist()), scores.tolist()
+    expected = []
+    for label in range(3):
+        members = [i for i in range(90) if int(labels[i]) == label and bool(valid[i])]
+        kept = brute_force_nms(iou[np.ix_(members, members)], [score_list[i] for i in members], threshold)
+        expected += [members[k] for k in kept]
+    expected.sort(key=lambda i: -score_list[i])
+    assert 10 < len(expected) < int(valid.sum())
+    with graph_mode(graph):
+        order, kept = batched_nms_rotated_mask(boxes, scores, labels, valid, threshold)
+    assert order[kept].tolist() == expected
+    assert not bool(kept[int(valid.sum()) :].any())  # the invalid candidates come last, never kept

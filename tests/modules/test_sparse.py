@@ -6,12 +6,14 @@ Tests taking ``device`` run the op there (CPU, and CUDA when present) and the or
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 
 import pytest
 import torch
 import torch.nn.functional as F
 
 import radet.modules.sparse_conv as sparse_conv
+from radet.modules.graph_mode import graph_mode
 from radet.modules.sparse import (
     BEVGrid,
     SparseBatchNorm,
@@ -146,11 +148,13 @@ def test_from_coords_sorts_dense_and_rejects_duplicates() -> None:
 # Submanifold convolution
 
 
-@pytest.fixture(params=["table", "pairs"])
-def conv_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> str:
-    """Run a test through both implementations of rulebook_conv."""
+@pytest.fixture(params=["table", "pairs", "graph"])
+def conv_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
+    """Run a test through both implementations of rulebook_conv, and through graph mode (neighbour tables
+    built without host reads: radet.modules.graph_mode)."""
     monkeypatch.setattr(sparse_conv, "_TABLE_DENSITY", 0.0 if request.param == "table" else 2.0)
-    return request.param
+    with graph_mode(request.param == "graph"):
+        yield request.param
 
 
 def _check_against_dense(sparse_module, grid: SparseGrid, dense_fn, out_coords_expected=None) -> None:
@@ -264,7 +268,7 @@ def test_voxel_padding_hand_case() -> None:
     assert sum(abs(v[0]) for v in values.values()) == 6.0
 
 
-def test_voxel_padding_random_against_dense_dilation(device) -> None:
+def test_voxel_padding_random_against_dense_dilation(graph: bool, device) -> None:
     grid = random_grid(seed=11, density=0.08, device=device)
     out = voxel_padding(grid)
     occ = (on_cpu(grid, torch.ones(grid.num_sites, 1, dtype=F64)).dense() > 0).to(F64)
@@ -399,7 +403,7 @@ def test_batchnorm_loads_the_layout_before_the_wrapper_and_converts_to_sync() ->
     torch.testing.assert_close(out.features, expected, rtol=1e-5, atol=1e-5)
 
 
-def test_empty_grid_through_every_op(device) -> None:
+def test_empty_grid_through_every_op(graph: bool, device) -> None:
     empty = SparseGrid(
         torch.zeros(0, 4, device=device),
         torch.zeros(0, 3, dtype=torch.int64, device=device),

@@ -8,7 +8,8 @@ of :func:`~radet.modules.boxes.encode_box_targets` (centre offset, z, log size, 
 
 Losses: Gaussian focal loss on the heat-maps and L1 on the regression at the positives, each
 normalised by the number of positives (targets in :mod:`radet.modules.targets`).
-Decoding: sigmoid scores, top-K cells x classes per sample and branch, score threshold, boxes
+Decoding: sigmoid scores, top-K cells x classes per sample and branch (equal scores in cell order),
+score threshold, boxes
 decoded in the reference frame (log sizes clamped to [-4, 4]), then rotated-IoU NMS per class and
 the best ``max_detections`` per sample.
 """
@@ -22,7 +23,8 @@ import torch
 from torch import Tensor, nn
 
 from radet.modules.boxes import REG_DIM, RegColumn, decode_box_predictions
-from radet.modules.nms import batched_nms_rotated
+from radet.modules.graph_mode import in_graph_mode
+from radet.modules.nms import batched_nms_rotated, batched_nms_rotated_mask
 from radet.modules.sparse import BEVGrid, SparseBatchNorm, SparseGrid, SparseReLU, SubMConv2d
 from radet.modules.targets import PRIOR_BIAS, assign_targets, gaussian_focal_loss, regression_l1
 
@@ -137,6 +139,14 @@ class SparseCenterHead(nn.Module):
         centres = self.geometry.cell_centres(grid.coords[:, 1:], grid.stride, dtype=torch.float32)
         return centres, grid.coords[:, 0], self.geometry.cell_size * grid.stride
 
+    def _decoding_inputs(self, name: str, out: BranchOutput) -> tuple[Tensor, Tensor, Tensor]:
+        """(the branch's global class ids, its regression with log sizes clamped to [-4, 4], its scores)."""
+        ids = torch.as_tensor(self.branch_specs[name][1], device=out.heatmap.device)
+        regression = out.regression.float().clone()
+        size = slice(RegColumn.LOG_W, RegColumn.LOG_H + 1)
+        regression[:, size] = regression[:, size].clamp(-4.0, 4.0)
+        return ids, regression, torch.sigmoid(out.heatmap.float())
+
     def loss(
         self, outputs: Mapping[str, BranchOutput], gt_boxes: Tensor, gt_labels: Tensor, gt_mask: Tensor
     ) -> dict[str, Tensor]:
@@ -180,21 +190,22 @@ class SparseCenterHead(nn.Module):
 
     @torch.no_grad()
     def decode(self, outputs: Mapping[str, BranchOutput], batch_size: int) -> list[Detections]:
-        """Boxes per sample after score threshold, top-K and per-class rotated NMS."""
+        """Boxes per sample after score threshold, top-K and per-class rotated NMS (in graph mode:
+        :meth:`decode_graph`)."""
+        if in_graph_mode():
+            return self.decode_graph(outputs, batch_size)
         per_sample: list[list[Detections]] = [[] for _ in range(batch_size)]
         for name, out in outputs.items():
             centres, batch, cell_size = self._cells(out.grid)
-            ids = torch.as_tensor(self.branch_specs[name][1], device=centres.device)
-            regression = out.regression.float().clone()
-            size = slice(RegColumn.LOG_W, RegColumn.LOG_H + 1)
-            regression[:, size] = regression[:, size].clamp(-4.0, 4.0)
-            scores = torch.sigmoid(out.heatmap.float())
+            ids, regression, scores = self._decoding_inputs(name, out)
             classes = scores.shape[1]
             for b in range(batch_size):
                 rows = torch.nonzero(batch == b).flatten()
                 flat = scores[rows].flatten()
                 k = min(self.top_k, flat.numel())
-                best, order = flat.topk(k) if k else (flat[:0], flat[:0].long())
+                # a stable sort, not topk: equal scores (e.g. the empty cells of a dense map) by cell order
+                best, order = flat.sort(descending=True, stable=True)
+                best, order = best[:k], order[:k]
                 keep = best >= self.score_threshold
                 best, order = best[keep], order[keep]
                 cell = rows[order // classes]
@@ -207,4 +218,43 @@ class SparseCenterHead(nn.Module):
             labels = torch.cat([p.labels for p in parts])
             keep = batched_nms_rotated(boxes, scores, labels, self.nms_iou)[: self.max_detections]
             results.append(Detections(boxes[keep], scores[keep], labels[keep]))
+        return results
+
+    @torch.no_grad()
+    def decode_graph(self, outputs: Mapping[str, BranchOutput], batch_size: int) -> list[Detections]:
+        """:meth:`decode` with fixed sizes up to the final selection (graph mode,
+        :mod:`radet.modules.graph_mode`).
+
+        Per sample and branch, the ``top_k`` best (cell, class) scores of the sample's cells (slots past
+        its cells score -1 and fail the threshold), decoded into boxes; then the fixed-length NMS
+        (:func:`~radet.modules.nms.batched_nms_rotated_mask`) over the ``top_k`` slots of every branch and
+        the first ``max_detections`` kept. The same detections as :meth:`decode` (both break ties in score
+        by cell and class order).
+        """
+        results = []
+        candidates: list[list[tuple[Tensor, Tensor, Tensor]]] = [[] for _ in range(batch_size)]
+        for name, out in outputs.items():
+            centres, batch, cell_size = self._cells(out.grid)
+            ids, regression, scores = self._decoding_inputs(name, out)
+            classes = scores.shape[1]
+            padding = scores.new_full((self.top_k,), -1.0)
+            for b in range(batch_size):
+                flat = torch.where(batch[:, None] == b, scores, -1.0).flatten()
+                best, order = torch.cat([flat, padding]).sort(descending=True, stable=True)
+                best, order = best[: self.top_k], order[: self.top_k]
+                cell = (order // classes).clamp(max=scores.shape[0])  # row M: the zero row below
+                # a sample without cells has no rows to read: its slots all score -1
+                boxes = decode_box_predictions(
+                    torch.cat([regression, regression.new_zeros((1, regression.shape[1]))])[cell],
+                    torch.cat([centres, centres.new_zeros((1, 2))])[cell],
+                    cell_size,
+                )
+                candidates[b].append((boxes, best, ids[order % classes]))
+        for parts in candidates:
+            boxes, scores, labels = (torch.cat(column) for column in zip(*parts, strict=True))
+            valid = scores >= self.score_threshold
+            order, kept = batched_nms_rotated_mask(boxes, scores, labels, valid, self.nms_iou)
+            kept &= torch.cumsum(kept, 0) <= self.max_detections
+            index = order[kept.nonzero().squeeze(1)]
+            results.append(Detections(boxes[index], scores[index], labels[index]))
         return results

@@ -45,12 +45,15 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from radet.modules.graph_mode import in_graph_mode, tracing
 from radet.modules.neighbors import RadiusPairs, radius_neighbors, radius_pairs
 from radet.modules.rulebook import (
     RuleBook,
+    TableRuleBook,
     counts_of,
     disc_offset_list,
     lookup_sorted,
+    neighbor_table,
     offset_rulebook,
     segment_ids,
 )
@@ -236,7 +239,7 @@ class KPConv(nn.Module):
     def _report_truncation(self, counts: NeighborhoodCounts, where: str) -> None:
         """Log (once per layer) that ``max_neighbors`` cut neighbourhoods short (a host sync, only
         when a cap is set)."""
-        if self.max_neighbors is None or self._warned_truncation:
+        if self.max_neighbors is None or self._warned_truncation or tracing():  # no host read in a trace
             return
         truncated = int((counts.within_radius > counts.used).sum())
         if truncated:
@@ -282,10 +285,17 @@ class KPConv(nn.Module):
         k, c = h.shape[1], self.in_channels
         weighted = support_features.new_zeros((num_queries, k * c), dtype=accumulate)
         step = max(1, _PAIR_CHUNK // max(k * c, 1))
-        for p0 in range(0, pairs.query.numel(), step):
-            gathered = support_features.index_select(0, pairs.support[p0 : p0 + step]).to(accumulate)
-            term = (h[p0 : p0 + step, :, None] * gathered[:, None, :]).reshape(-1, k * c)
-            weighted = weighted.index_add(0, pairs.query[p0 : p0 + step], term)
+        if in_graph_mode():  # one chunk: the number of pairs is data, no loop over it
+            chunks = [(pairs.support, pairs.query, h)]
+        else:
+            chunks = (
+                (pairs.support[p0 : p0 + step], pairs.query[p0 : p0 + step], h[p0 : p0 + step])
+                for p0 in range(0, pairs.query.numel(), step)
+            )
+        for support, query, influence_chunk in chunks:
+            gathered = support_features.index_select(0, support).to(accumulate)
+            term = (influence_chunk[:, :, None] * gathered[:, None, :]).reshape(-1, k * c)
+            weighted = weighted.index_add(0, query, term)
         return weighted.to(support_features.dtype) @ self.weight.reshape(k * c, self.out_channels)
 
     def forward(
@@ -322,7 +332,7 @@ class KPConv(nn.Module):
             used = torch.zeros(query_xy.shape[0], dtype=torch.int64, device=query_xy.device)
             used.index_add_(0, neighbors.query, torch.ones_like(neighbors.query))
         counts = NeighborhoodCounts(used, neighbors.candidates)
-        self.last_neighborhood = counts
+        self.last_neighborhood = None if tracing() else counts  # no traced tensors kept
         self._report_truncation(counts, f"KPConv(r={self.radius:g} m)")
         with torch.no_grad():  # positions are not learned: no graph through the geometry
             h = self.influence(query_xy, support_xy, neighbors)
@@ -482,9 +492,11 @@ class SparseKPConv(KPConv):
         self, spacing: float, device: torch.device, dtype: torch.dtype
     ) -> tuple[list[int], Tensor, tuple[tuple[int, int], ...], Tensor, Tensor]:
         """(rows, table [O', K], the non-zero (row, kernel point) entries grouped by kernel point, their
-        influences [E] and kernel points [E] int64 on ``device``), memoised (see :meth:`influences`)."""
-        key = (spacing, device, dtype, self.kernel_points.data_ptr())
-        if key not in self._tables:
+        influences [E] and kernel points [E] int64 on ``device``), memoised (see :meth:`influences`); in
+        an export trace made afresh (constants of the traced graph, never kept beyond it)."""
+        graph = tracing()
+        key = (spacing, device, dtype, None if graph else self.kernel_points.data_ptr())
+        if graph or key not in self._tables:
             # Host work in numpy (float64): constants of the layer, not device reads (but the kernel points)
             offsets = np.asarray(disc_offset_list(self.radius, spacing), dtype=np.float64) * spacing
             kernel_xy = self._host_kernel
@@ -494,13 +506,16 @@ class SparseKPConv(KPConv):
             kept = table[rows]
             kernel, row = np.nonzero(kept.T > 0)  # row-major over [K, O']: by kernel point
             entries = tuple(zip(row.tolist(), kernel.tolist(), strict=True))
-            self._tables[key] = (
+            built = (
                 rows,
                 torch.from_numpy(kept).to(device=device, dtype=dtype),
                 entries,
                 torch.from_numpy(kept[row, kernel]).to(device=device, dtype=dtype),
                 torch.from_numpy(kernel.astype(np.int64)).to(device),
             )
+            if graph:
+                return built
+            self._tables[key] = built
         return self._tables[key]
 
     def influences(
@@ -528,6 +543,8 @@ class SparseKPConv(KPConv):
         target = grid if into is None else into
         spacing = geometry.cell_size * grid.stride
         rows, _ = self.influences(spacing, grid.features.device, self.weight.dtype)
+        if in_graph_mode():
+            return self._table_rulebook(grid, target, spacing, rows)
 
         def build() -> tuple[RuleBook, NeighborhoodCounts]:
             # A cap ranks the neighbours among all of ``into``'s sites (the zeros included): then the
@@ -552,6 +569,29 @@ class SparseKPConv(KPConv):
         key = ("kpconv", self.radius, spacing, self.max_neighbors, tuple(rows))
         return rulebook_into(grid, target, key, build)
 
+    def _table_rulebook(
+        self, grid: SparseGrid, target: SparseGrid, spacing: float, rows: list[int]
+    ) -> tuple[TableRuleBook, NeighborhoodCounts]:
+        """Graph mode's rule book: the neighbour table of the offsets with influence; the counts over
+        the whole disc from the table of every disc offset (:func:`~radet.modules.rulebook.neighbor_table`).
+        """
+        if self.max_neighbors is not None:
+            raise ValueError(
+                f"SparseKPConv(r={self.radius:g} m): graph mode (export) needs max_neighbors=null, got "
+                f"{self.max_neighbors}"
+            )
+
+        def build() -> tuple[TableRuleBook, NeighborhoodCounts]:
+            disc = disc_offset_list(self.radius, spacing)
+            table = neighbor_table(
+                grid.coords, target.coords, grid.spatial_shape, disc, identity=grid.coords is target.coords
+            )
+            used = table.pairs_per_output()
+            return table.select_offsets(rows), NeighborhoodCounts(used, used)
+
+        key = ("kpconv-table", self.radius, spacing, tuple(rows))
+        return rulebook_into(grid, target, key, build)
+
     def form_costs(
         self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None, term_cost: float = 1.0
     ) -> dict[str, float]:
@@ -572,7 +612,10 @@ class SparseKPConv(KPConv):
         )
 
     def choose_form(self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None) -> str:
-        """The form a call runs: ``form``, or for "auto" the cheaper by :meth:`form_costs` (class doc)."""
+        """The form a call runs: ``form``, or for "auto" the cheaper by :meth:`form_costs` (class doc);
+        in graph mode the disc form over the neighbour table."""
+        if in_graph_mode():
+            return "disc"
         if self.form != "auto":
             return self.form
         costs = self.form_costs(grid, geometry, into, KERNEL_TERM_COST)
@@ -636,7 +679,7 @@ class SparseKPConv(KPConv):
         target = grid if into is None else into
         spacing = geometry.cell_size * grid.stride
         rulebook, counts = self.rulebook(grid, geometry, into)
-        self.last_neighborhood = counts
+        self.last_neighborhood = None if tracing() else counts  # no traced tensors kept
         self._report_truncation(counts, f"SparseKPConv(r={self.radius:g} m, cells of {spacing:g} m)")
         rows, h, _, values, _ = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
         form = self.choose_form(grid, geometry, into)

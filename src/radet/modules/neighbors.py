@@ -13,6 +13,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from radet.modules.graph_mode import check, in_graph_mode
 from radet.modules.rulebook import kernel_offsets
 
 # Buckets a bit wider than the radius: two points within r then always lie in adjacent buckets,
@@ -66,21 +67,28 @@ def radius_pairs(
         )
     device = query_xy.device
     n_q, n_s, dim = query_xy.shape[0], support_xy.shape[0], query_xy.shape[1]
-    if n_q == 0 or n_s == 0:
+    graph = in_graph_mode()  # no branch on the sizes, no read back (radet.modules.graph_mode)
+    if not graph and (n_q == 0 or n_s == 0):
         empty = torch.zeros(0, dtype=torch.int64, device=device)
         return RadiusPairs(empty, empty, empty, torch.zeros(n_q, dtype=torch.int64, device=device))
     all_xy = torch.cat([query_xy, support_xy]).double()
+    if graph:  # an origin point in the range: min and max of no points are defined (same pairs)
+        all_xy = torch.cat([all_xy, all_xy.new_zeros((1, dim))])
 
     # Bucket indices >= 1 and < extent - 1, so the +-1 neighbour buckets never wrap into another row.
     cell = radius * _BUCKET_MARGIN
     origin = all_xy.min(0).values - cell
     q_bucket = torch.floor((query_xy.double() - origin) / cell).long()
     s_bucket = torch.floor((support_xy.double() - origin) / cell).long()
-    extent_tensor = torch.maximum(q_bucket.max(0).values, s_bucket.max(0).values) + 2
-    # One read back (a host sync on CUDA) for the bucket grid's extent and the finiteness check.
-    *extent, finite = torch.cat([extent_tensor, torch.isfinite(all_xy).all().long()[None]]).tolist()
-    if not finite:
-        raise ValueError("radius_neighbors: non-finite point coordinates")
+    if graph:
+        check(torch.isfinite(all_xy).all(), "radius_neighbors: non-finite point coordinates")
+        extent = list((torch.floor((all_xy - origin) / cell).long().max(0).values + 2).unbind(0))
+    else:
+        extent_tensor = torch.maximum(q_bucket.max(0).values, s_bucket.max(0).values) + 2
+        # One read back (a host sync on CUDA) for the bucket grid's extent and the finiteness check.
+        *extent, finite = torch.cat([extent_tensor, torch.isfinite(all_xy).all().long()[None]]).tolist()
+        if not finite:
+            raise ValueError("radius_neighbors: non-finite point coordinates")
 
     def bucket_key(batch: Tensor, bucket: Tensor) -> Tensor:
         key = batch.long()
@@ -103,7 +111,11 @@ def radius_pairs(
     # segment ends <= p, a cumulative sum of the ends' histogram (no repeat_interleave, which reads its
     # repeats back on CUDA; and faster on the CPU too).
     ends = torch.cumsum(count, 0)
-    total = int(ends[-1])  # the one host sync of the expansion: the number of candidates
+    if graph:  # a data-dependent size in the graph
+        total = count.sum().item()
+        torch._check(total >= 0)
+    else:
+        total = int(ends[-1])  # the one host sync of the expansion: the number of candidates
     seg = torch.zeros(total + 1, dtype=torch.int64, device=device).index_add_(0, ends, torch.ones_like(ends))
     seg = seg.cumsum(0)[:total]
     position = torch.arange(total, device=device)
@@ -114,7 +126,7 @@ def radius_pairs(
     cand_s, cand_q, d2 = cand_s.index_select(0, keep), cand_q.index_select(0, keep), d2.index_select(0, keep)
 
     # Order by (query, distance, support index).
-    s_bits, q_bits = n_s.bit_length(), max(n_q - 1, 1).bit_length()
+    s_bits, q_bits = (64, 64) if graph else (n_s.bit_length(), max(n_q - 1, 1).bit_length())
     if d2.dtype == torch.float32 and q_bits + 31 + s_bits <= 63:
         # One sort of the unique int64 key (q, d2, s): the bits of a float32 >= 0 order like its value.
         bits = d2.contiguous().view(torch.int32).long()

@@ -11,10 +11,11 @@ from __future__ import annotations
 
 import torch
 from torch import Tensor
+from torch._higher_order_ops import while_loop
 
 from radet.modules.rotated_iou import rotated_iou_bev
 
-__all__ = ["batched_nms_rotated", "nms_rotated"]
+__all__ = ["batched_nms_rotated", "batched_nms_rotated_mask", "nms_rotated"]
 
 
 def _check_inputs(boxes: Tensor, scores: Tensor, iou_threshold: float) -> None:
@@ -102,3 +103,47 @@ def batched_nms_rotated(boxes: Tensor, scores: Tensor, labels: Tensor, iou_thres
         return torch.zeros(0, dtype=torch.int64, device=boxes.device)
     merged = torch.sort(torch.cat(kept)).values  # ascending index, so the stable sort breaks ties by it
     return merged[torch.sort(scores[merged], descending=True, stable=True).indices]
+
+
+def batched_nms_rotated_mask(
+    boxes: Tensor, scores: Tensor, labels: Tensor, valid: Tensor, iou_threshold: float
+) -> tuple[Tensor, Tensor]:
+    """:func:`batched_nms_rotated` in graph mode (:mod:`radet.modules.graph_mode`): fixed sizes, no host read.
+
+    The greedy pass jumps from one surviving candidate to the next, in score order, as the eager pass
+    does: each step keeps one candidate and removes every later one of its label that it overlaps by
+    IoU > ``iou_threshold``. It is a ``while_loop`` (one traced step, as many iterations as boxes are
+    kept), not an unrolled loop over the ``N`` slots. The kept candidates and their order are those of
+    :func:`batched_nms_rotated` on the valid candidates (ties in score by index).
+
+    Args:
+        boxes: ``[N, >=7]``; scores: ``[N]``; labels: ``[N]`` int; valid: ``[N]`` bool, the candidates
+            that take part (the others are neither kept nor suppress).
+        iou_threshold: as in :func:`nms_rotated`.
+
+    Returns:
+        (order ``[N]`` int64, the candidates by descending score with the invalid ones last; kept ``[N]``
+        bool, in that order).
+    """
+    order = torch.sort(torch.where(valid, scores, -torch.inf), descending=True, stable=True).indices
+    boxes, labels, keep = boxes[order], labels[order], valid[order]
+    iou = rotated_iou_bev(boxes, boxes)
+    suppresses = torch.triu((iou > iou_threshold) & (labels[:, None] == labels[None, :]), diagonal=1)
+    num = boxes.shape[0]
+    index = torch.arange(num, device=boxes.device)
+
+    def next_alive(position: Tensor, alive: Tensor) -> Tensor:  # the first alive slot after it, or num
+        later = alive & (index > position)
+        return torch.where(later.any(), torch.argmax(later.to(torch.int32)), num)
+
+    def more(position: Tensor, kept: Tensor, alive: Tensor) -> Tensor:
+        return position < num
+
+    def step(position: Tensor, kept: Tensor, alive: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        row = suppresses.index_select(0, position.view(1)).squeeze(0)
+        alive = alive & ~row
+        return next_alive(position, alive), kept | (index == position), alive
+
+    first = next_alive(torch.full((), -1, dtype=torch.int64, device=boxes.device), keep)
+    _, kept, _ = while_loop(more, step, (first, torch.zeros_like(keep), keep))
+    return order, kept

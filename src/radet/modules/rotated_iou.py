@@ -29,6 +29,7 @@ import torch
 from torch import Tensor
 
 from radet.modules.boxes import BEV_MIN_DIM, BoxColumn, corners_from_bev_params
+from radet.modules.graph_mode import in_graph_mode
 
 __all__ = ["rotated_iou_bev", "rotated_iou_bev_aligned"]
 
@@ -186,6 +187,10 @@ def rotated_iou_bev(a: Tensor, b: Tensor, *, pairs_per_chunk: int = DEFAULT_PAIR
     pa, pb = _bev_params(a, "a", dtype), _bev_params(b, "b", dtype)
     num_a, num_b = pa.shape[0], pb.shape[0]
     out = pa.new_zeros(num_a, num_b)
+    if in_graph_mode():  # one overlap test and one clipping of every pair that may overlap (no loop)
+        index_a, index_b = torch.nonzero(_may_overlap(pa[:, None, :], pb[None, :, :]), as_tuple=True)
+        out[index_a, index_b] = _iou_of_params(pa[index_a], pb[index_b])
+        return out
     if num_a == 0 or num_b == 0:
         return out
     # The overlap test is cheap but still N x M: do it in row blocks so memory stays bounded.

@@ -20,6 +20,8 @@ from typing import Any, TypeVar
 import torch
 from torch import Tensor
 
+from radet.modules.graph_mode import constant_cache
+
 T = TypeVar("T")
 
 
@@ -58,14 +60,13 @@ def lookup_sorted(sorted_keys: Tensor, query_keys: Tensor, valid: Tensor | None 
         int64 tensor of ``query_keys``' shape with values in [0, M].
     """
     m = sorted_keys.numel()
-    if m == 0:
-        return torch.full_like(query_keys, 0)
+    # a sentinel above every key at position m: no clamp, and no branch on m (0 sites included)
+    extended = torch.cat([sorted_keys, sorted_keys.new_full((1,), torch.iinfo(sorted_keys.dtype).max)])
     pos = torch.searchsorted(sorted_keys, query_keys)
-    pos_c = pos.clamp(max=m - 1)
-    found = sorted_keys[pos_c] == query_keys
+    found = extended[pos] == query_keys
     if valid is not None:
         found &= valid
-    return torch.where(found, pos_c, torch.full_like(pos_c, m))
+    return torch.where(found, pos, m)
 
 
 class RuleBookCache:
@@ -237,6 +238,121 @@ class RuleBook:
         )
 
 
+@dataclass(frozen=True, eq=False)
+class TableRuleBook:
+    """A rule book held as its neighbour table only: the form of graph mode (:mod:`radet.modules.graph_mode`).
+
+    No pair list and no per-offset counts (sizes the host would have to read): a convolution over it is
+    one gather of ``neighbors`` and one GEMM (:func:`~radet.modules.sparse_conv.rulebook_conv`'s "table"
+    algorithm), the same sums as over the pairs of the :class:`RuleBook` of the same offsets.
+
+    Attributes:
+        neighbors: [M_out, K] int64, the input feeding output o through offset k, or ``num_inputs``
+            (the shadow row) where there is none.
+        num_inputs: M_in.
+        identity_offset: as :class:`RuleBook`'s.
+    """
+
+    neighbors: Tensor
+    num_inputs: int
+    identity_offset: int | None = None
+
+    @property
+    def num_outputs(self) -> int:
+        return self.neighbors.shape[0]
+
+    @property
+    def kernel_volume(self) -> int:
+        return self.neighbors.shape[1]
+
+    def pairs_per_output(self) -> Tensor:
+        """[M_out] int64 number of inputs of each output site."""
+        return (self.neighbors < self.num_inputs).sum(1)
+
+    def select_offsets(self, keep: list[int]) -> TableRuleBook:
+        """The table of the offsets ``keep`` only, in that order."""
+        if keep == list(range(self.kernel_volume)):
+            return self
+        identity = keep.index(self.identity_offset) if self.identity_offset in keep else None
+        index = torch.tensor(keep, dtype=torch.int64, device=self.neighbors.device)
+        return TableRuleBook(self.neighbors.index_select(1, index), self.num_inputs, identity)
+
+    def tensors(self) -> list[Tensor]:
+        return [self.neighbors]
+
+
+def neighbor_table(
+    in_coords: Tensor,
+    out_coords: Tensor,
+    spatial_shape: tuple[int, int],
+    offsets: Offsets,
+    identity: bool = False,
+) -> TableRuleBook:
+    """The :class:`TableRuleBook` of "output o reads input o + d_k" (:func:`offset_rulebook`'s pairs as
+    a table), with no host read: one ``searchsorted`` per output site and offset of the shifted keys,
+    bounds checked per offset (a shift out of the grid must not wrap into another row or sample).
+
+    Args:
+        in_coords: [M_in, 3] int64 sorted by key; out_coords: [M_out, 3] int64 sorted by key.
+        spatial_shape: (H, W).
+        offsets: K (di, dj) Python ints.
+        identity: as :func:`offset_rulebook`'s.
+    """
+    h, w = spatial_shape
+    m_in = in_coords.shape[0]
+    device = out_coords.device
+    plan = _offset_plan(offsets)
+    delta = _plan_tensors(offsets, device)["offsets"]  # [K, 2]
+    in_keys = linear_keys(in_coords, spatial_shape)
+    qi = out_coords[:, 1:2] + delta[:, 0]  # [M_out, K]
+    qj = out_coords[:, 2:3] + delta[:, 1]
+    inside = (qi >= 0) & (qi < h) & (qj >= 0) & (qj < w)
+    query = (out_coords[:, 0:1] * h + qi) * w + qj
+    in_keys_ext = torch.cat([in_keys, in_keys.new_full((1,), -1)])  # -1 matches no key
+    position = torch.searchsorted(in_keys, query.contiguous())  # in [0, M_in]
+    found = inside & (in_keys_ext.index_select(0, position.view(-1)).view_as(position) == query)
+    table = torch.where(found, position, m_in)
+    return TableRuleBook(table, m_in, plan.centre if identity else None)
+
+
+def _strided_candidates(
+    coords: Tensor, out_shape: tuple[int, int], kernel_size: int, stride: int
+) -> tuple[Tensor, Tensor]:
+    """(ok [M, K] bool, key [M, K] int64): whether input m reaches an output of the strided grid through
+    offset k, and that output's linear key on ``out_shape`` (meaningful where ok)."""
+    pad = (kernel_size - 1) // 2
+    off = kernel_offsets(kernel_size, 1, coords.device) + kernel_size // 2  # (u, v) in [0, k)
+    ni = coords[:, 1:2] + pad - off[:, 0]  # [M, K] = I * stride where an output exists
+    nj = coords[:, 2:3] + pad - off[:, 1]
+    ok = (ni % stride == 0) & (nj % stride == 0)
+    oi, oj = ni.div(stride, rounding_mode="floor"), nj.div(stride, rounding_mode="floor")
+    ok &= (oi >= 0) & (oi < out_shape[0]) & (oj >= 0) & (oj < out_shape[1])
+    return ok, (coords[:, 0:1] * out_shape[0] + oi) * out_shape[1] + oj
+
+
+def strided_table(
+    coords: Tensor, spatial_shape: tuple[int, int], kernel_size: int, stride: int, batch_size: int
+) -> tuple[Tensor, TableRuleBook]:
+    """:func:`strided_rulebook` in graph mode: the same output sites and the same neighbour table, the
+    candidate outputs out of the grid mapped to a sentinel key (one ``unique``, no boolean compaction)."""
+    out_shape = strided_output_shape(spatial_shape, stride)
+    m, volume = coords.shape[0], kernel_size * kernel_size
+    ok, cand = _strided_candidates(coords, out_shape, kernel_size, stride)
+    sentinel = batch_size * out_shape[0] * out_shape[1]
+    cand = torch.where(ok, cand, sentinel)
+    keys, inverse = torch.unique(
+        torch.cat([cand.view(-1), cand.new_full((1,), sentinel)]), sorted=True, return_inverse=True
+    )
+    # The sentinel is the last key: its row takes every invalid candidate (each writes the shadow value)
+    # and is dropped; every other (output, offset) slot has exactly one input (the map is injective).
+    neighbors = torch.full((keys.shape[0] * volume,), m, dtype=torch.int64, device=coords.device)
+    slot = inverse[:-1].view(m, volume) * volume + torch.arange(volume, device=coords.device)
+    rows = torch.arange(m, device=coords.device)[:, None].expand(m, volume)
+    neighbors.index_put_((slot.reshape(-1),), torch.where(ok, rows, m).reshape(-1))
+    neighbors = neighbors.view(-1, volume)
+    return decode_keys(keys[:-1], out_shape), TableRuleBook(neighbors[:-1], m)
+
+
 def counts_of(index: Tensor, size: int) -> Tensor:
     """[size] int64 occurrences of each value of ``index`` (int64, values in [0, size)): ``bincount``
     without its read-back of the input's range on CUDA."""
@@ -245,7 +361,7 @@ def counts_of(index: Tensor, size: int) -> Tensor:
     )
 
 
-@functools.lru_cache(maxsize=32)
+@constant_cache(maxsize=32)
 def kernel_offsets(kernel_size: int, dilation: int = 1, device: torch.device | None = None) -> Tensor:
     """[K, 2] int64 (du, dv) offsets of a centred kernel, ``k = u * kernel_size + v``
     (:func:`kernel_offset_list` on ``device``; memoised per device: read it, do not modify it)."""
@@ -350,7 +466,7 @@ def _offset_plan(offsets: Offsets) -> _OffsetPlan:
     return _OffsetPlan(centre, runs if contiguous else None, low, width, tuple(slot))
 
 
-@functools.lru_cache(maxsize=256)
+@constant_cache(maxsize=256)
 def _plan_tensors(offsets: Offsets, device: torch.device) -> dict[str, Tensor]:
     """The plan's tensors on ``device``, memoised: made on the host and copied once (constants)."""
     plan = _offset_plan(offsets)
@@ -653,17 +769,10 @@ def strided_rulebook(
         (out_coords [M_out, 3] int64 sorted by key on the output grid, rule book).
     """
     out_shape = strided_output_shape(spatial_shape, stride)
-    pad = (kernel_size - 1) // 2
-    m = coords.shape[0]
-    off = kernel_offsets(kernel_size, 1, coords.device) + kernel_size // 2  # (u, v) in [0, k)
-    ni = coords[:, 1:2] + pad - off[:, 0]  # [M, K] = I * stride where an output exists
-    nj = coords[:, 2:3] + pad - off[:, 1]
-    ok = (ni % stride == 0) & (nj % stride == 0)
-    oi, oj = ni.div(stride, rounding_mode="floor"), nj.div(stride, rounding_mode="floor")
-    ok &= (oi >= 0) & (oi < out_shape[0]) & (oj >= 0) & (oj < out_shape[1])
+    m, volume = coords.shape[0], kernel_size * kernel_size
+    ok, cand = _strided_candidates(coords, out_shape, kernel_size, stride)
     in_idx, k_idx = ok.nonzero(as_tuple=True)
-    cand_keys = (coords[in_idx, 0] * out_shape[0] + oi[in_idx, k_idx]) * out_shape[1] + oj[in_idx, k_idx]
-    out_keys, out_idx = torch.unique(cand_keys, sorted=True, return_inverse=True)
-    neighbors = torch.full((out_keys.numel(), off.shape[0]), m, dtype=torch.int64, device=coords.device)
+    out_keys, out_idx = torch.unique(cand[in_idx, k_idx], sorted=True, return_inverse=True)
+    neighbors = torch.full((out_keys.numel(), volume), m, dtype=torch.int64, device=coords.device)
     neighbors[out_idx, k_idx] = in_idx  # one input per (output, offset): the map is injective
     return decode_keys(out_keys, out_shape), RuleBook.from_neighbors(neighbors, m)

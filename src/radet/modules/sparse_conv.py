@@ -24,13 +24,17 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from radet.modules.graph_mode import in_graph_mode
 from radet.modules.rulebook import (
     RuleBook,
     RuleBookCache,
+    TableRuleBook,
     kernel_offset_list,
+    neighbor_table,
     offset_rulebook,
     strided_output_shape,
     strided_rulebook,
+    strided_table,
     submanifold_rulebook,
 )
 from radet.modules.sparse_grid import SparseGrid
@@ -48,7 +52,7 @@ _TABLE_MAX_VOLUME = 27
 def rulebook_conv(
     features: Tensor,
     weight: Tensor,
-    rulebook: RuleBook,
+    rulebook: RuleBook | TableRuleBook,
     bias: Tensor | None = None,
     algorithm: str = "auto",
 ) -> Tensor:
@@ -62,14 +66,17 @@ def rulebook_conv(
         algorithm: "table" (gather the [M_out, K] neighbour table, shadow rows included, then one
             [M_out, K*C_in] x [K*C_in, C_out] GEMM), "pairs" (per offset: gather its pairs, GEMM,
             ``index_add_`` into the outputs; its backward saves only the features and the weight,
-            and gathers again: :class:`_PairsConv`), or "auto" (by the rule book's fill ratio).
+            and gathers again: :class:`_PairsConv`), or "auto" (by the rule book's fill ratio). A
+            :class:`~radet.modules.rulebook.TableRuleBook` (graph mode) always takes "table".
 
     Returns:
         [M_out, C_out].
     """
     k, c_in, c_out = weight.shape
     m_out = rulebook.num_outputs
-    if algorithm == "auto":
+    if isinstance(rulebook, TableRuleBook):
+        algorithm = "table"
+    elif algorithm == "auto":
         dense = m_out and rulebook.num_pairs >= _TABLE_DENSITY * m_out * k
         algorithm = "table" if dense and k <= _TABLE_MAX_VOLUME else "pairs"
     elif algorithm not in ("table", "pairs"):
@@ -275,8 +282,21 @@ class SubMConv2d(_ConvBase):
         self.dilation = dilation
         super().__init__(in_channels, out_channels, kernel_size, bias)
 
-    def rulebook(self, grid: SparseGrid, into: SparseGrid | None = None) -> RuleBook:
-        """The rule book from ``grid``'s sites to ``into``'s (default: ``grid``'s own)."""
+    def rulebook(self, grid: SparseGrid, into: SparseGrid | None = None) -> RuleBook | TableRuleBook:
+        """The rule book from ``grid``'s sites to ``into``'s (default: ``grid``'s own); in graph mode
+        its neighbour table (:mod:`radet.modules.graph_mode`)."""
+        if in_graph_mode():
+            offsets = kernel_offset_list(self.kernel_size, self.dilation)
+            target = grid if into is None else into
+            same = target.coords is grid.coords
+            return rulebook_into(
+                grid,
+                target,
+                ("subm-table", self.kernel_size, self.dilation),
+                lambda: neighbor_table(
+                    grid.coords, target.coords, grid.spatial_shape, offsets, identity=same
+                ),
+            )
         key = ("subm", self.kernel_size, self.dilation)
         if into is None or into.coords is grid.coords:
             return grid.cache.get(
@@ -326,14 +346,21 @@ class SparseConv2d(_ConvBase):
         self.stride = stride
         super().__init__(in_channels, out_channels, kernel_size, bias)
 
-    def structure(self, grid: SparseGrid) -> tuple[Tensor, RuleBook, RuleBookCache]:
+    def structure(self, grid: SparseGrid) -> tuple[Tensor, RuleBook | TableRuleBook, RuleBookCache]:
         """(output coords, rule book, output cache), memoised on the input structure."""
 
-        def build() -> tuple[Tensor, RuleBook, RuleBookCache]:
-            coords, rb = strided_rulebook(grid.coords, grid.spatial_shape, self.kernel_size, self.stride)
+        graph = in_graph_mode()
+
+        def build() -> tuple[Tensor, RuleBook | TableRuleBook, RuleBookCache]:
+            if graph:
+                coords, rb = strided_table(
+                    grid.coords, grid.spatial_shape, self.kernel_size, self.stride, grid.batch_size
+                )
+            else:
+                coords, rb = strided_rulebook(grid.coords, grid.spatial_shape, self.kernel_size, self.stride)
             return coords, rb, RuleBookCache()
 
-        return grid.cache.get(grid.coords, ("strided", self.kernel_size, self.stride), build)
+        return grid.cache.get(grid.coords, ("strided", self.kernel_size, self.stride, graph), build)
 
     def forward(self, grid: SparseGrid) -> SparseGrid:
         """grid: [M, C_in] on (H, W) -> new structure [M_out, C_out] on (ceil(H/s), ceil(W/s))."""

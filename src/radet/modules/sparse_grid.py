@@ -14,6 +14,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
+from radet.modules.graph_mode import check, in_graph_mode, true_if_known
 from radet.modules.rulebook import RuleBookCache, decode_keys, linear_keys
 
 
@@ -111,7 +112,7 @@ class SparseGrid:
             raise ValueError(
                 f"SparseGrid.coords must be [M, 3] int64, got {tuple(self.coords.shape)} {self.coords.dtype}"
             )
-        if self.features.dim() != 2 or self.features.shape[0] != self.coords.shape[0]:
+        if self.features.dim() != 2 or true_if_known(self.features.shape[0] != self.coords.shape[0]):
             raise ValueError(
                 f"SparseGrid.features must be [M, C] with M = {self.coords.shape[0]} sites, "
                 f"got {tuple(self.features.shape)}"
@@ -142,8 +143,9 @@ class SparseGrid:
                 f"and {tuple(batch_index.shape)}"
             )
         batch_index = batch_index.long()
-        if batch_index.numel() and bool(((batch_index < 0) | (batch_index >= batch_size)).any()):
-            raise ValueError(f"from_points: batch_index outside [0, {batch_size})")
+        if in_graph_mode() or batch_index.numel():
+            outside = ((batch_index < 0) | (batch_index >= batch_size)).any()
+            check(~outside, f"from_points: batch_index outside [0, {batch_size})")
         shape = grid.shape(stride)
         mask = grid.in_range(xy)
         # Points out of range get the key just past the grid (the sentinel, appended once so that it is
@@ -217,7 +219,10 @@ class SparseGrid:
     @property
     def is_full(self) -> bool:
         """Whether every cell of the grid is a site (the sites are unique, so the count tells)."""
-        return self.num_sites == self.batch_size * self.spatial_shape[0] * self.spatial_shape[1]
+        # a data-dependent number of sites (graph mode) is not taken to fill the grid: no guard on it
+        return true_if_known(
+            self.num_sites == self.batch_size * self.spatial_shape[0] * self.spatial_shape[1]
+        )
 
     def dense(self) -> Tensor:
         """[B, C, H, W] dense copy, zeros at empty sites (for tests and plots; differentiable)."""

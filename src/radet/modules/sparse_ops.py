@@ -10,6 +10,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from radet.modules.graph_mode import in_graph_mode
 from radet.modules.rulebook import (
     RuleBookCache,
     decode_keys,
@@ -41,7 +42,15 @@ class SparseReLU(SparseFeatureMap):
 
 def batch_norm_rows(norm: nn.Module, features: Tensor) -> Tensor:
     """``norm(features)`` for rows [R, C]; an empty [0, C] passes through (batch norm rejects it, and a
-    batch without points or sites is legal: every sample of it empty)."""
+    batch without points or sites is legal: every sample of it empty). In graph mode an eval-mode batch
+    norm is written out as the affine map of each row it is (``F.batch_norm`` tests its input's size,
+    a data-dependent one there)."""
+    if in_graph_mode() and not norm.training and getattr(norm, "running_var", None) is not None:
+        scale = torch.rsqrt(norm.running_var + norm.eps)
+        shift = -norm.running_mean * scale
+        if norm.weight is not None:
+            scale, shift = scale * norm.weight, shift * norm.weight + norm.bias
+        return features * scale.to(features.dtype) + shift.to(features.dtype)
     return norm(features) if features.shape[0] > 0 else features
 
 
@@ -90,15 +99,23 @@ def voxel_padding(grid: SparseGrid) -> SparseGrid:
     spatial shape and stride (the DPVC block's input padding).
     """
 
+    graph = in_graph_mode()
+
     def build() -> tuple[Tensor, Tensor, RuleBookCache]:
         h, w = grid.spatial_shape
         off = kernel_offsets(3, 1, grid.coords.device)
         qi = grid.coords[:, 1:2] + off[:, 0]  # [M, 9]
         qj = grid.coords[:, 2:3] + off[:, 1]
         inside = (qi >= 0) & (qi < h) & (qj >= 0) & (qj < w)
-        # One boolean selection of the keys, then unique: two host syncs (it was four, one a column;
-        # keeping the keys outside the grid as a sentinel for unique would save one but sort more).
-        keys = torch.unique(((grid.coords[:, 0:1] * h + qi) * w + qj)[inside], sorted=True)
+        keys = (grid.coords[:, 0:1] * h + qi) * w + qj
+        if graph:  # the keys outside the grid as a sentinel past the last one (no boolean compaction)
+            sentinel = grid.batch_size * h * w
+            keys = torch.where(inside, keys, sentinel).view(-1)
+            keys = torch.unique(torch.cat([keys, keys.new_full((1,), sentinel)]), sorted=True)[:-1]
+        else:
+            # One boolean selection of the keys, then unique: two host syncs (it was four, one a column;
+            # the sentinel form saves one but sorts more).
+            keys = torch.unique(keys[inside], sorted=True)
         old_to_new = lookup_sorted(keys, grid.keys())
         return decode_keys(keys, grid.spatial_shape), old_to_new, RuleBookCache()
 

@@ -1,0 +1,23 @@
+# Entry config of `python -m radet.export ckpt_path=...`: a trained model as an artifact that runs with
+# torch alone (no radet). Writes <variant>.pt2 and export.json into logs/export/runs/<date>_<time>/ (or the
+# artifact to out=<path>).
+defaults:
+  - paths: default
+  - hydra: default
+  - _self_
+
+task_name: export
+# A checkpoint of radet.train, e.g. logs/train/runs/<date>_<time>/checkpoints/last.ckpt (required).
+ckpt_path: ???
+# pt2: a torch.export ExportedProgram (torch.export.load); aoti: an AOTInductor package
+# (torch._inductor.aoti_load_package; compiled with the machine's C++ compiler).
+format: pt2
+# The artifact's path (null: <run folder>/<variant>.pt2).
+out: null
+# The largest number of points per frame the artifact takes (the dynamic dimension's bound).
+max_points: 100000
+device: cpu
+# Load the artifact back and compare it with the eager model on probe frames (0, 1 and 300 points).
+check: true
+# model.* overrides of the checkpoint's model config, quoted: 'model_overrides=["model.head.score_threshold=0.2"]'.
+model_overrides: []

@@ -1,0 +1,165 @@
+"""Eager radet against its exported artifacts: ``python -m radet.bench export [--variants V ...]
+[--ckpt PATH ...] [--formats pt2 [aoti]] [--samples N] [--repeats R] [--threads 1] [--root DIR]
+[--json FILE]``.
+
+Per model, in one run: the eager detector (radet's own forms: forward + decoding, as ``radet.eval`` and
+``Detector`` run it), the same module in graph mode in eager (the forms the artifact holds, without the
+artifact), and each artifact written by :func:`radet.export.export_detector` and loaded back (``pt2``:
+``torch.export.load(...).module()``; ``aoti``: ``torch._inductor.aoti_load_package``). All run on the same
+frames at batch 1, interleaved frame by frame over ``--repeats`` passes after a warm-up; the table gives the
+median latency per frame and each form's ratio to eager, the export (trace) time, and the frames whose
+outputs disagree with eager (:func:`radet.export.compare_outputs` with the near-tie rule).
+
+``--variants`` build seeded random weights (the heat-maps spread, as the export tests do, so decoding has
+boxes); ``--ckpt`` loads checkpoints. Without ``--root`` a small synthetic set is generated.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from radet.bench._frames import add_frame_options, dataset_root, load_frames
+
+
+def _spread_scores(net: torch.nn.Module, seed: int) -> None:
+    generator = torch.Generator().manual_seed(seed)
+    for branch in net.head.branches.values():
+        with torch.no_grad():
+            branch.heatmap.weight.copy_(torch.randn(branch.heatmap.weight.shape, generator=generator) * 0.5)
+            branch.heatmap.bias.zero_()
+
+
+def _detector(variant: str | None, ckpt: Path | None, seed: int):
+    from radet.bench._build import build_model
+    from radet.data.frames import FrameSettings
+    from radet.inference import Detector
+
+    if ckpt is not None:
+        return Detector.from_checkpoint(ckpt)
+    net = build_model(variant, [], torch.device("cpu"), seed)
+    _spread_scores(net, seed)
+    grid = net.head.geometry
+    settings = FrameSettings(
+        tuple(net.renderer.point_features), point_range=(grid.x_min, grid.y_min, grid.x_max, grid.y_max)
+    )
+    return Detector(net, settings)
+
+
+def _runners(detector, artifacts: dict[str, Callable]) -> dict[str, Callable[[torch.Tensor], Any]]:
+    from radet.export import eager_outputs
+    from radet.modules.exportable import ExportableDetector
+
+    graph = ExportableDetector(detector.net)
+    runners: dict[str, Callable[[torch.Tensor], Any]] = {
+        "eager": lambda points: eager_outputs(detector, points.numpy()),
+        "graph mode (eager)": lambda points: graph(points),
+    }
+    runners.update(artifacts)
+    return runners
+
+
+def bench_model(
+    detector,
+    name: str,
+    frames: Sequence[torch.Tensor],
+    formats: Sequence[str],
+    repeats: int,
+    warmup: int,
+    work: Path,
+) -> dict[str, Any]:
+    """Latencies (s, medians over frames x repeats) of eager, graph mode and each artifact on ``frames``."""
+    from radet.export import _load, compare_outputs, eager_outputs, export_detector
+
+    artifacts, export_s = {}, {}
+    for fmt in formats:
+        path = work / f"{name}-{fmt}.pt2"
+        report = export_detector(detector, path, fmt, check=False)
+        export_s[fmt] = report["trace_s"] + report["save_s"]
+        module = _load(path, fmt)
+        artifacts[f"artifact {fmt}"] = lambda points, module=module: module(points)
+    runners = _runners(detector, artifacts)
+    times: dict[str, list[float]] = {label: [] for label in runners}
+    mismatches = dict.fromkeys(artifacts, 0)
+    names = ["boxes", "scores", "labels"] + [
+        f"{b}.{p}" for b in detector.net.head.branch_specs for p in ("coords", "heatmap", "regression")
+    ]
+    with torch.no_grad():
+        for frame in frames[:warmup]:
+            for run in runners.values():
+                run(frame)
+        for frame in frames:  # parity on every frame, once
+            eager = eager_outputs(detector, frame.numpy())
+            for label in artifacts:
+                found = compare_outputs(
+                    runners[label](frame), eager, names, detector.net.head.score_threshold
+                )
+                mismatches[label] += bool(found)
+        for _ in range(repeats):
+            for frame in frames:
+                for label, run in runners.items():
+                    started = time.perf_counter()
+                    run(frame)
+                    times[label].append(time.perf_counter() - started)
+    latency = {label: statistics.median(values) for label, values in times.items()}
+    return {"model": name, "latency_s": latency, "export_s": export_s, "mismatched_frames": mismatches,
+            "frames": len(frames), "repeats": repeats}  # fmt: skip
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m radet.bench export", description=__doc__.splitlines()[0])
+    parser.add_argument("--variants", nargs="*", default=["skpp_dpvcn", "pointpillars"])
+    parser.add_argument(
+        "--ckpt", nargs="*", type=Path, default=[], help="checkpoints (instead of --variants)"
+    )
+    parser.add_argument("--formats", nargs="+", default=["pt2"], choices=["pt2", "aoti"])
+    parser.add_argument("--json", type=Path, default=None, help="write the results as JSON")
+    add_frame_options(parser)
+    args = parser.parse_args(argv)
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    models = [(None, c) for c in args.ckpt] or [(v, None) for v in args.variants]
+    results = []
+    with dataset_root(args) as (root, work):
+        frames = [f.points.cpu() for f in load_frames(root, args.version, args.split, args.samples,
+                                                       torch.device("cpu"), work)]  # fmt: skip
+        points = float(np.mean([len(f) for f in frames]))
+        with tempfile.TemporaryDirectory(prefix="radet-bench-export-") as artifacts:
+            for variant, ckpt in models:
+                detector = _detector(variant, ckpt, args.seed)
+                name = variant or detector.name
+                results.append(
+                    bench_model(
+                        detector, name, frames, args.formats, args.repeats, args.warmup, Path(artifacts)
+                    )
+                )
+    print(
+        f"eager radet against its exported artifacts: batch 1, {torch.get_num_threads()} thread(s), cpu, "
+        f"{len(frames)} frames x {args.repeats} (mean {points:.0f} points), medians; "
+        f"{time.strftime('%Y-%m-%d')}"
+    )
+    print(f"{'model':<16}{'form':<22}{'latency ms':>12}{'x eager':>10}{'export s':>10}{'mismatched':>12}")
+    for result in results:
+        eager = result["latency_s"]["eager"]
+        for label, seconds in result["latency_s"].items():
+            fmt = label.removeprefix("artifact ")
+            exported = f"{result['export_s'][fmt]:.1f}" if label.startswith("artifact") else ""
+            mismatched = (
+                str(result["mismatched_frames"].get(label, "")) if label.startswith("artifact") else ""
+            )
+            print(
+                f"{result['model']:<16}{label:<22}{seconds * 1e3:>12.1f}{seconds / eager:>10.2f}"
+                f"{exported:>10}{mismatched:>12}"
+            )
+    if args.json is not None:
+        args.json.write_text(json.dumps(results, indent=2))
+    return 1 if any(any(r["mismatched_frames"].values()) for r in results) else 0

@@ -1,0 +1,311 @@
+"""``python -m radet.export ckpt_path=...``: a trained model as an artifact that runs without radet.
+
+Config: ``conf/export.yaml``. Writes ``<variant>.pt2`` into the run folder
+(``logs/export/runs/<date>_<time>``, or ``out=<path>``): a ``torch.export`` ExportedProgram of
+:class:`~radet.modules.exportable.ExportableDetector`
+(one frame of ``[N, F]`` float32 points in, with N dynamic from 0 to ``max_points``; its detections after
+NMS and the raw head outputs out), traced in graph mode (:mod:`radet.modules.graph_mode`). The artifact
+carries its own description as the extra file ``radet.json`` (point columns, class names, output names,
+the grid, how frames were built in training). Only torch is needed to run it::
+
+    import json, torch
+    extra = {"radet.json": ""}
+    program = torch.export.load("skpp_dpvcn.pt2", extra_files=extra)
+    meta = json.loads(extra["radet.json"])            # meta["point_features"], meta["class_names"], ...
+    boxes, scores, labels, *raw = program.module()(points)   # points: float32 [N, len(point_features)]
+
+Before the file is kept, the artifact is loaded back and run on probe frames (``check=true``): its raw head
+outputs must equal the eager detector's (:func:`compare_outputs`) and its detections must be the same
+boxes; otherwise the run fails and no artifact is left. ``export.json`` in the run folder records the
+check and the file. ``format=aoti`` compiles the program with AOTInductor into a ``.pt2`` package
+(``torch._inductor.aoti_load_package``; needs a C++ compiler, minutes on 2 cores).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+import radet
+from radet.cli import check_command_line, run_entry, write_metrics
+from radet.errors import ConfigError
+from radet.inference import Detector
+from radet.modules.exportable import DETECTION_OUTPUTS, ExportableDetector
+from radet.paths import config_dir
+
+log = logging.getLogger(__name__)
+
+__all__ = [
+    "ARTIFACT_FORMATS",
+    "compare_outputs",
+    "eager_outputs",
+    "export",
+    "export_detector",
+    "probe_frames",
+    "unexplained_detections",
+]
+
+#: Artifact formats ``format=`` takes.
+ARTIFACT_FORMATS = ("pt2", "aoti")
+#: Format version of the ``radet.json`` description an artifact carries.
+META_VERSION = 1
+#: Tolerance of the parity check: |artifact - eager| <= RTOL * (|eager| + max |eager| of the output).
+RTOL = 1e-5
+
+
+def probe_frames(detector: Detector, sizes: Sequence[int] = (0, 1, 300), seed: int = 0) -> list[np.ndarray]:
+    """Frames of ``sizes`` points in the detector's columns: x, y uniform over its grid, the other columns
+    standard normal (deterministic for ``seed``). For tracing and the parity check only."""
+    x_min, y_min, x_max, y_max = detector.settings.point_range
+    rng = np.random.default_rng(seed)
+    frames = []
+    for n in sizes:
+        frame = rng.standard_normal((n, len(detector.point_features))).astype(np.float32)
+        for name, low, high in (("x", x_min, x_max), ("y", y_min, y_max)):
+            column = detector.point_features.index(name)
+            frame[:, column] = rng.uniform(low, high, n)
+        frames.append(frame)
+    return frames
+
+
+def compare_outputs(
+    artifact: Sequence[torch.Tensor],
+    eager: Sequence[torch.Tensor],
+    names: Sequence[str],
+    score_threshold: float | None = None,
+) -> list[str]:
+    """The differences between an artifact's outputs and eager's (empty: they agree).
+
+    Raw head outputs: integer ones equal, floating ones within :data:`RTOL` relative (of each value plus
+    the output's largest magnitude). Detections, with ``score_threshold`` None: the same boxes in the same
+    order (labels equal, boxes and scores within :data:`RTOL` as above). With a ``score_threshold``, as
+    sets, where a box on one side only is explained by a near tie (:func:`unexplained_detections`): the
+    two sum in another order, so scores that differ by ~1e-7 may cross the threshold or swap places.
+    """
+    problems = []
+    pairs = list(zip(names, artifact, eager, strict=True))
+    if score_threshold is not None:
+        problems += unexplained_detections(artifact[:3], eager[:3], score_threshold)
+        pairs = pairs[3:]
+    for name, a, e in pairs:
+        a, e = a.detach().cpu(), e.detach().cpu()
+        if a.shape != e.shape:
+            problems.append(f"{name}: shape {tuple(a.shape)} != eager {tuple(e.shape)}")
+        elif not a.is_floating_point():
+            if not torch.equal(a, e.to(a.dtype)):
+                problems.append(f"{name}: {int((a != e).sum())} of {a.numel()} values differ")
+        elif a.numel():
+            a64, e64 = a.double(), e.double()
+            bound = RTOL * (e64.abs() + e64.abs().max())
+            excess = ((a64 - e64).abs() - bound).max()
+            if not bool(excess <= 0):
+                problems.append(
+                    f"{name}: max |difference| {float((a64 - e64).abs().max()):.3g} over {RTOL:g} relative"
+                )
+    return problems
+
+
+def unexplained_detections(
+    artifact: Sequence[torch.Tensor],
+    eager: Sequence[torch.Tensor],
+    score_threshold: float,
+    tolerance: float = 1e-5,
+) -> list[str]:
+    """Detections (boxes, scores, labels) of one side that the other lacks and no near tie explains.
+
+    Each eager box is matched to an unmatched artifact box of its label whose box and score agree (within
+    ``tolerance`` relative, plus ``tolerance`` m / rad / m/s). A box left over is explained when its score
+    lies within ``tolerance`` of the score threshold or of a score on the other side (a near tie that can
+    change which of two overlapping boxes NMS keeps, or which candidates make the top-K).
+    """
+    (a_boxes, a_scores, a_labels), (e_boxes, e_scores, e_labels) = (
+        [t.detach().cpu().double() for t in side] for side in (artifact, eager)
+    )
+    unmatched = list(range(len(a_scores)))
+    left_eager = []
+    for k in range(len(e_scores)):
+        close = [
+            j for j in unmatched
+            if a_labels[j] == e_labels[k] and abs(float(a_scores[j] - e_scores[k])) <= tolerance
+            and bool(((a_boxes[j] - e_boxes[k]).abs() <= tolerance * (1 + e_boxes[k].abs())).all())
+        ]  # fmt: skip
+        if close:
+            unmatched.remove(close[0])
+        else:
+            left_eager.append(k)
+
+    def explained(score: float, other: torch.Tensor) -> bool:
+        near_other = bool(((other - score).abs() <= tolerance).any()) if len(other) else False
+        return abs(score - score_threshold) <= tolerance or near_other
+
+    problems = [
+        f"eager box {k} (label {int(e_labels[k])}, score {float(e_scores[k]):.6f}) is not in the artifact"
+        for k in left_eager
+        if not explained(float(e_scores[k]), a_scores)
+    ]
+    problems += [
+        f"artifact box {j} (label {int(a_labels[j])}, score {float(a_scores[j]):.6f}) is not in eager"
+        for j in unmatched
+        if not explained(float(a_scores[j]), e_scores)
+    ]
+    return problems
+
+
+def eager_outputs(detector: Detector, points: np.ndarray) -> list[torch.Tensor]:
+    """The eager detector's outputs on one frame, in :class:`ExportableDetector`'s order (eager forms)."""
+    net = detector.net
+    tensor = torch.from_numpy(points).to(detector.device)
+    batch_index = torch.zeros(len(points), dtype=torch.int64, device=detector.device)
+    with torch.inference_mode():
+        outputs = net(tensor, batch_index, 1)
+        (detections,) = net.decode(outputs, 1)
+    raw = []
+    for name in net.head.branch_specs:
+        raw += [outputs[name].grid.coords, outputs[name].heatmap, outputs[name].regression]
+    return [detections.boxes, detections.scores, detections.labels, *raw]
+
+
+def _meta(detector: Detector, module: ExportableDetector, max_points: int, fmt: str) -> dict[str, Any]:
+    head = detector.net.head
+    grid = head.geometry
+    return {
+        "meta_version": META_VERSION,
+        "format": fmt,
+        "variant": detector.name,
+        "point_features": list(detector.point_features),
+        "class_names": list(detector.class_names),
+        "output_names": list(module.output_names),
+        "branches": {name: {"stride": s, "classes": [head.class_names[c] for c in ids]}
+                     for name, (s, ids) in head.branch_specs.items()},
+        "grid": {"x_min": grid.x_min, "x_max": grid.x_max, "y_min": grid.y_min, "y_max": grid.y_max,
+                 "cell_size": grid.cell_size},
+        "box_layout": ["x", "y", "z", "w", "l", "h", "yaw", "vx", "vy"],
+        "frame_settings": detector.settings.as_dict(),
+        "max_points": max_points,
+        "decoding": {"score_threshold": head.score_threshold, "top_k": head.top_k, "nms_iou": head.nms_iou,
+                     "max_detections": head.max_detections},
+        "radet_version": radet.__version__,
+        "torch_version": torch.__version__,
+    }  # fmt: skip
+
+
+def _load(path: Path, fmt: str):
+    if fmt == "aoti":
+        return torch._inductor.aoti_load_package(str(path))
+    return torch.export.load(path).module()
+
+
+def export_detector(
+    detector: Detector,
+    path: str | os.PathLike,
+    fmt: str = "pt2",
+    max_points: int = 100_000,
+    check: bool = True,
+) -> dict[str, Any]:
+    """Write ``detector`` as an artifact at ``path`` (see the module docstring); returns what ``export.json``
+    records: the file, its size, the trace time, the check's frames and problems.
+
+    Raises:
+        ConfigError: an unknown format, a ``max_points`` < 1, or a model whose settings graph mode does
+            not take (a KPConv ``max_neighbors`` cap). RuntimeError: the artifact does not match eager (the
+            file is not written).
+    """
+    if fmt not in ARTIFACT_FORMATS:
+        raise ConfigError(f"format={fmt} is not one of {list(ARTIFACT_FORMATS)}")
+    if max_points < 1:
+        raise ConfigError(f"max_points={max_points} must be >= 1")
+    if detector.device.type != "cpu" and fmt == "pt2":
+        log.info("exporting on %s: the program's constants and ops are for that device", detector.device)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    module = ExportableDetector(detector.net).eval()
+    trace_frame = probe_frames(detector, (256,), seed=1)[0]
+    example = (torch.from_numpy(trace_frame).to(detector.device),)
+    points = torch.export.Dim("points", min=0, max=max_points)
+    started = time.perf_counter()
+    try:
+        with torch.no_grad():
+            program = torch.export.export(module, example, dynamic_shapes=({0: points},), strict=False)
+    except ValueError as error:  # a setting graph mode refuses (named by the layer)
+        raise ConfigError(f"cannot export {detector.name}: {error}") from error
+    trace_seconds = time.perf_counter() - started
+    meta = _meta(detector, module, max_points, fmt)
+    partial = path.with_name(f"{path.stem}.partial{path.suffix or '.pt2'}")  # torch wants a .pt2 name
+    if fmt == "aoti":
+        from torch._inductor import aoti_compile_and_package
+
+        aoti_compile_and_package(program, package_path=str(partial))
+        path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
+    else:
+        torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
+    compile_seconds = time.perf_counter() - started - trace_seconds
+    report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": compile_seconds, "checked_frames": []}
+    if check:
+        loaded = _load(partial, fmt)
+        problems = []
+        for frame in probe_frames(detector):
+            eager = eager_outputs(detector, frame)
+            with torch.no_grad():
+                produced = loaded(torch.from_numpy(frame).to(detector.device))
+            found = compare_outputs(produced, eager, module.output_names, detector.net.head.score_threshold)
+            problems += [f"frame of {len(frame)} points: {p}" for p in found]
+            report["checked_frames"].append({"points": len(frame), "detections": int(eager[0].shape[0])})
+        if problems:
+            partial.unlink(missing_ok=True)
+            raise RuntimeError(
+                f"the exported {detector.name} does not match eager: " + "; ".join(problems[:5])
+            )
+    os.replace(partial, path)
+    report.update(
+        {"artifact": str(path), "bytes": path.stat().st_size, "format": fmt, "variant": detector.name,
+         "outputs": list(module.output_names), "detection_outputs": list(DETECTION_OUTPUTS)}
+    )  # fmt: skip
+    return report
+
+
+def export(cfg: DictConfig) -> dict[str, Any]:
+    """Export ``cfg.ckpt_path`` (see the module docstring); returns the content of ``export.json``."""
+    if OmegaConf.is_missing(cfg, "ckpt_path") or not cfg.get("ckpt_path"):
+        raise ConfigError("ckpt_path is not set: python -m radet.export ckpt_path=<checkpoint>")
+    overrides = [str(o) for o in cfg.get("model_overrides") or ()]
+    detector = Detector.from_checkpoint(cfg.ckpt_path, device=cfg.device, overrides=overrides)
+    run_dir = Path(cfg.paths.output_dir)
+    out = Path(str(cfg.out)) if cfg.get("out") else run_dir / f"{detector.name}.pt2"
+    report = export_detector(detector, out, str(cfg.format), int(cfg.max_points), bool(cfg.check))
+    report["checkpoint"] = str(cfg.ckpt_path)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    write_metrics(run_dir / "export.json", report)
+    log.info(
+        "%s -> %s (%.1f MB; traced in %.1f s%s)",
+        cfg.ckpt_path,
+        out,
+        report["bytes"] / 1e6,
+        report["trace_s"],
+        f", checked on {len(report['checked_frames'])} frames" if cfg.check else "",
+    )
+    return report
+
+
+def run(cfg: DictConfig) -> dict[str, Any]:
+    """:func:`export` with user errors as a one-line exit (as the command line does)."""
+    return run_entry(export, cfg)
+
+
+@hydra.main(config_path=str(config_dir()), config_name="export", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run(cfg)
+
+
+if __name__ == "__main__":
+    check_command_line("export")
+    main()
