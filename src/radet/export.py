@@ -17,8 +17,8 @@ the grid, how frames were built in training). Only torch is needed to run it::
 Before the file is kept, the artifact is loaded back and run on probe frames (``check=true``): its raw head
 outputs must equal the eager detector's (:func:`compare_outputs`) and its detections must be the same
 boxes; otherwise the run fails and no artifact is left. ``export.json`` in the run folder records the
-check and the file. ``format=aoti`` compiles the program with AOTInductor into a ``.pt2`` package
-(``torch._inductor.aoti_load_package``; needs a C++ compiler, minutes on 2 cores).
+check and the file. Other formats were tried and do not work yet (docs/export.md, "Formats"): an
+AOTInductor package compiles but fails at run time after ``unique``; ONNX has no ``searchsorted``.
 """
 
 from __future__ import annotations
@@ -55,8 +55,8 @@ __all__ = [
     "unexplained_detections",
 ]
 
-#: Artifact formats ``format=`` takes.
-ARTIFACT_FORMATS = ("pt2", "aoti")
+#: Artifact formats ``format=`` takes (docs/export.md: what blocks AOTInductor and ONNX).
+ARTIFACT_FORMATS = ("pt2",)
 #: Format version of the ``radet.json`` description an artifact carries.
 META_VERSION = 1
 #: Tolerance of the parity check: |artifact - eager| <= RTOL * (|eager| + max |eager| of the output).
@@ -199,9 +199,7 @@ def _meta(detector: Detector, module: ExportableDetector, max_points: int, fmt: 
     }  # fmt: skip
 
 
-def _load(path: Path, fmt: str):
-    if fmt == "aoti":
-        return torch._inductor.aoti_load_package(str(path))
+def _load(path: Path, fmt: str = "pt2") -> torch.nn.Module:
     return torch.export.load(path).module()
 
 
@@ -224,7 +222,7 @@ def export_detector(
         raise ConfigError(f"format={fmt} is not one of {list(ARTIFACT_FORMATS)}")
     if max_points < 1:
         raise ConfigError(f"max_points={max_points} must be >= 1")
-    if detector.device.type != "cpu" and fmt == "pt2":
+    if detector.device.type != "cpu":
         log.info("exporting on %s: the program's constants and ops are for that device", detector.device)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -241,13 +239,7 @@ def export_detector(
     trace_seconds = time.perf_counter() - started
     meta = _meta(detector, module, max_points, fmt)
     partial = path.with_name(f"{path.stem}.partial{path.suffix or '.pt2'}")  # torch wants a .pt2 name
-    if fmt == "aoti":
-        from torch._inductor import aoti_compile_and_package
-
-        aoti_compile_and_package(program, package_path=str(partial))
-        path.with_suffix(".json").write_text(json.dumps(meta, indent=2))
-    else:
-        torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
+    torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
     compile_seconds = time.perf_counter() - started - trace_seconds
     report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": compile_seconds, "checked_frames": []}
     if check:

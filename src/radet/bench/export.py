@@ -1,11 +1,11 @@
 """Eager radet against its exported artifacts: ``python -m radet.bench export [--variants V ...]
-[--ckpt PATH ...] [--formats pt2 [aoti]] [--samples N] [--repeats R] [--threads 1] [--root DIR]
+[--ckpt PATH ...] [--formats pt2] [--samples N] [--repeats R] [--threads 1] [--root DIR]
 [--json FILE]``.
 
 Per model, in one run: the eager detector (radet's own forms: forward + decoding, as ``radet.eval`` and
 ``Detector`` run it), the same module in graph mode in eager (the forms the artifact holds, without the
 artifact), and each artifact written by :func:`radet.export.export_detector` and loaded back (``pt2``:
-``torch.export.load(...).module()``; ``aoti``: ``torch._inductor.aoti_load_package``). All run on the same
+``torch.export.load(...).module()``). All run on the same
 frames at batch 1, interleaved frame by frame over ``--repeats`` passes after a warm-up; the table gives the
 median latency per frame and each form's ratio to eager, the export (trace) time, and the frames whose
 outputs disagree with eager (:func:`radet.export.compare_outputs` with the near-tie rule).
@@ -29,6 +29,7 @@ import numpy as np
 import torch
 
 from radet.bench._frames import add_frame_options, dataset_root, load_frames
+from radet.export import ARTIFACT_FORMATS
 
 
 def _spread_scores(net: torch.nn.Module, seed: int) -> None:
@@ -121,7 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument(
         "--ckpt", nargs="*", type=Path, default=[], help="checkpoints (instead of --variants)"
     )
-    parser.add_argument("--formats", nargs="+", default=["pt2"], choices=["pt2", "aoti"])
+    parser.add_argument("--formats", nargs="+", default=["pt2"], choices=list(ARTIFACT_FORMATS))
     parser.add_argument("--json", type=Path, default=None, help="write the results as JSON")
     add_frame_options(parser)
     args = parser.parse_args(argv)
