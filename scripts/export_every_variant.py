@@ -14,7 +14,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from radet.bench.export import _detector
+from radet.bench.export import random_detector
 from radet.export import export_detector
 from radet.variants import model_choices
 
@@ -25,7 +25,7 @@ def main() -> int:
     for variant in model_choices():
         started = time.perf_counter()
         try:
-            report = export_detector(_detector(variant, None, 0), out / f"{variant}.pt2", check=True)
+            report = export_detector(random_detector(variant), out / f"{variant}.pt2", check=True)
         except Exception as error:  # noqa: BLE001 - report every variant, then fail
             failed += 1
             print(f"{variant}: FAILED {type(error).__name__}: {error}")

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 import torch
 from hydra.utils import instantiate
-from torch import nn
 
 import radet.export
 from radet import Detector
+from radet.bench.export import random_detector
 from radet.cli import compose
 from radet.data.dataset import NuScenesRadarDataset
 from radet.data.frames import FrameSettings
@@ -61,16 +61,6 @@ def run_without_radet(artifact: Path, frames: list[np.ndarray], work: Path) -> d
     return torch.load(work / "out.pt")
 
 
-def spread_scores(net: nn.Module) -> None:
-    """Heat-map weights that spread the scores of an untrained head over (0, 1): many boxes above the
-    threshold, few ties (NMS has something to do, and its order is well defined)."""
-    generator = torch.Generator().manual_seed(3)
-    for branch in net.head.branches.values():
-        with torch.no_grad():
-            branch.heatmap.weight.copy_(torch.randn(branch.heatmap.weight.shape, generator=generator) * 0.5)
-            branch.heatmap.bias.zero_()
-
-
 def val_frames(root: Path, count: int = 2) -> list[np.ndarray]:
     dataset = NuScenesRadarDataset(root, "v1.0-mini", "mini_val")
     return [np.asarray(dataset[k]["points"], dtype=np.float32) for k in range(count)]
@@ -80,17 +70,12 @@ def val_frames(root: Path, count: int = 2) -> list[np.ndarray]:
 def test_an_artifact_runs_without_radet_and_equals_eager(
     variant: str, synthetic_root: Path, tmp_path: Path
 ) -> None:
-    torch.manual_seed(0)
-    net = instantiate(compose("train", [f"model={variant}", "paths.data_dir=/nonexistent"]).model).eval()
-    spread_scores(net)
-    grid = net.head.geometry
-    settings = FrameSettings(
-        tuple(net.renderer.point_features), point_range=(grid.x_min, grid.y_min, grid.x_max, grid.y_max)
-    )
-    detector = Detector(net, settings)
+    detector = random_detector(variant)  # paper config, heat-maps spread: NMS has boxes to keep and drop
+    net = detector.net
     report = export_detector(detector, tmp_path / f"{variant}.pt2", check=False)  # this test checks it
     assert Path(report["artifact"]).is_file() and not list(tmp_path.glob("*partial*"))
-    frames = [*val_frames(synthetic_root), np.zeros((0, 4), np.float32), val_frames(synthetic_root)[0][:1]]
+    real = val_frames(synthetic_root)
+    frames = [*real, np.zeros((0, 4), np.float32), real[0][:1]]
     child = run_without_radet(tmp_path / f"{variant}.pt2", frames, tmp_path)
     assert child["radet_modules"] == []
     meta = child["meta"]

@@ -40,7 +40,7 @@ import radet
 from radet.cli import check_command_line, run_entry, write_metrics
 from radet.errors import ConfigError
 from radet.inference import Detector
-from radet.modules.exportable import DETECTION_OUTPUTS, ExportableDetector
+from radet.modules.exportable import DETECTION_OUTPUTS, ExportableDetector, flat_outputs
 from radet.paths import config_dir
 
 log = logging.getLogger(__name__)
@@ -51,6 +51,7 @@ __all__ = [
     "eager_outputs",
     "export",
     "export_detector",
+    "load_artifact",
     "probe_frames",
     "unexplained_detections",
 ]
@@ -169,10 +170,7 @@ def eager_outputs(detector: Detector, points: np.ndarray) -> list[torch.Tensor]:
     with torch.inference_mode():
         outputs = net(tensor, batch_index, 1)
         (detections,) = net.decode(outputs, 1)
-    raw = []
-    for name in net.head.branch_specs:
-        raw += [outputs[name].grid.coords, outputs[name].heatmap, outputs[name].regression]
-    return [detections.boxes, detections.scores, detections.labels, *raw]
+    return list(flat_outputs(net, outputs, detections))
 
 
 def _meta(detector: Detector, module: ExportableDetector, max_points: int, fmt: str) -> dict[str, Any]:
@@ -199,7 +197,8 @@ def _meta(detector: Detector, module: ExportableDetector, max_points: int, fmt: 
     }  # fmt: skip
 
 
-def _load(path: Path, fmt: str = "pt2") -> torch.nn.Module:
+def load_artifact(path: str | os.PathLike) -> torch.nn.Module:
+    """The module of a ``.pt2`` artifact, as a user without radet loads it (``torch.export.load``)."""
     return torch.export.load(path).module()
 
 
@@ -240,10 +239,10 @@ def export_detector(
     meta = _meta(detector, module, max_points, fmt)
     partial = path.with_name(f"{path.stem}.partial{path.suffix or '.pt2'}")  # torch wants a .pt2 name
     torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
-    compile_seconds = time.perf_counter() - started - trace_seconds
-    report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": compile_seconds, "checked_frames": []}
+    save_seconds = time.perf_counter() - started - trace_seconds
+    report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": save_seconds, "checked_frames": []}
     if check:
-        loaded = _load(partial, fmt)
+        loaded = load_artifact(partial)
         problems = []
         for frame in probe_frames(detector):
             eager = eager_outputs(detector, frame)

@@ -30,9 +30,12 @@ import torch
 
 from radet.bench._frames import add_frame_options, dataset_root, load_frames
 from radet.export import ARTIFACT_FORMATS
+from radet.inference import Detector
 
 
-def _spread_scores(net: torch.nn.Module, seed: int) -> None:
+def spread_scores(net: torch.nn.Module, seed: int) -> None:
+    """Heat-map weights that spread an untrained head's scores over (0, 1): many boxes above the threshold,
+    few ties (so NMS has boxes to keep and suppress, and its order is well defined)."""
     generator = torch.Generator().manual_seed(seed)
     for branch in net.head.branches.values():
         with torch.no_grad():
@@ -40,33 +43,19 @@ def _spread_scores(net: torch.nn.Module, seed: int) -> None:
             branch.heatmap.bias.zero_()
 
 
-def _detector(variant: str | None, ckpt: Path | None, seed: int):
+def random_detector(variant: str, seed: int = 0):
+    """A :class:`~radet.inference.Detector` of the variant's paper config with random weights and
+    :func:`spread_scores` (both seeded with ``seed``), its frames the grid's crop of the model's columns."""
     from radet.bench._build import build_model
     from radet.data.frames import FrameSettings
-    from radet.inference import Detector
 
-    if ckpt is not None:
-        return Detector.from_checkpoint(ckpt)
     net = build_model(variant, [], torch.device("cpu"), seed)
-    _spread_scores(net, seed)
+    spread_scores(net, seed)
     grid = net.head.geometry
     settings = FrameSettings(
         tuple(net.renderer.point_features), point_range=(grid.x_min, grid.y_min, grid.x_max, grid.y_max)
     )
     return Detector(net, settings)
-
-
-def _runners(detector, artifacts: dict[str, Callable]) -> dict[str, Callable[[torch.Tensor], Any]]:
-    from radet.export import eager_outputs
-    from radet.modules.exportable import ExportableDetector
-
-    graph = ExportableDetector(detector.net)
-    runners: dict[str, Callable[[torch.Tensor], Any]] = {
-        "eager": lambda points: eager_outputs(detector, points.numpy()),
-        "graph mode (eager)": lambda points: graph(points),
-    }
-    runners.update(artifacts)
-    return runners
 
 
 def bench_model(
@@ -79,21 +68,24 @@ def bench_model(
     work: Path,
 ) -> dict[str, Any]:
     """Latencies (s, medians over frames x repeats) of eager, graph mode and each artifact on ``frames``."""
-    from radet.export import _load, compare_outputs, eager_outputs, export_detector
+    from radet.export import compare_outputs, eager_outputs, export_detector, load_artifact
+    from radet.modules.exportable import ExportableDetector
 
-    artifacts, export_s = {}, {}
+    graph = ExportableDetector(detector.net)
+    runners: dict[str, Callable[[torch.Tensor], Any]] = {
+        "eager": lambda points: eager_outputs(detector, points.numpy()),
+        "graph mode (eager)": graph,
+    }
+    export_s = {}
     for fmt in formats:
         path = work / f"{name}-{fmt}.pt2"
         report = export_detector(detector, path, fmt, check=False)
         export_s[fmt] = report["trace_s"] + report["save_s"]
-        module = _load(path, fmt)
-        artifacts[f"artifact {fmt}"] = lambda points, module=module: module(points)
-    runners = _runners(detector, artifacts)
+        runners[f"artifact {fmt}"] = load_artifact(path)
+    artifacts = [label for label in runners if label.startswith("artifact")]
     times: dict[str, list[float]] = {label: [] for label in runners}
     mismatches = dict.fromkeys(artifacts, 0)
-    names = ["boxes", "scores", "labels"] + [
-        f"{b}.{p}" for b in detector.net.head.branch_specs for p in ("coords", "heatmap", "regression")
-    ]
+    names = graph.output_names
     with torch.no_grad():
         for frame in frames[:warmup]:
             for run in runners.values():
@@ -136,7 +128,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         points = float(np.mean([len(f) for f in frames]))
         with tempfile.TemporaryDirectory(prefix="radet-bench-export-") as artifacts:
             for variant, ckpt in models:
-                detector = _detector(variant, ckpt, args.seed)
+                detector = Detector.from_checkpoint(ckpt) if ckpt else random_detector(variant, args.seed)
                 name = variant or detector.name
                 results.append(
                     bench_model(

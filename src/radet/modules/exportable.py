@@ -12,11 +12,23 @@ from torch import Tensor, nn
 
 from radet.modules.detector import SparseRadarDetector
 from radet.modules.graph_mode import graph_mode
+from radet.modules.heads import BranchOutput, Detections
 
-__all__ = ["DETECTION_OUTPUTS", "ExportableDetector"]
+__all__ = ["DETECTION_OUTPUTS", "ExportableDetector", "flat_outputs"]
 
 #: The first outputs of :meth:`ExportableDetector.forward`, in order.
 DETECTION_OUTPUTS = ("boxes", "scores", "labels")
+
+
+def flat_outputs(
+    net: SparseRadarDetector, outputs: dict[str, BranchOutput], detections: Detections
+) -> tuple[Tensor, ...]:
+    """One frame's detections and raw head outputs as a flat tuple, in the order of
+    :attr:`ExportableDetector.output_names`."""
+    raw = []
+    for name in net.head.branch_specs:
+        raw += [outputs[name].grid.coords, outputs[name].heatmap, outputs[name].regression]
+    return (detections.boxes, detections.scores, detections.labels, *raw)
 
 
 class ExportableDetector(nn.Module):
@@ -36,9 +48,8 @@ class ExportableDetector(nn.Module):
     def __init__(self, net: SparseRadarDetector) -> None:
         super().__init__()
         self.net = net.eval()
-        self.branches = tuple(net.head.branch_specs)
         self.output_names = DETECTION_OUTPUTS + tuple(
-            f"{name}.{part}" for name in self.branches for part in ("coords", "heatmap", "regression")
+            f"{name}.{part}" for name in net.head.branch_specs for part in ("coords", "heatmap", "regression")
         )
 
     def forward(self, points: Tensor) -> tuple[Tensor, ...]:
@@ -46,8 +57,4 @@ class ExportableDetector(nn.Module):
         with graph_mode():
             outputs = self.net(points, batch_index, 1)
             (detections,) = self.net.decode(outputs, 1)
-        raw = []
-        for name in self.branches:
-            out = outputs[name]
-            raw += [out.grid.coords, out.heatmap, out.regression]
-        return (detections.boxes, detections.scores, detections.labels, *raw)
+        return flat_outputs(self.net, outputs, detections)

@@ -238,17 +238,15 @@ class SparseCenterHead(nn.Module):
             ids, regression, scores = self._decoding_inputs(name, out)
             classes = scores.shape[1]
             padding = scores.new_full((self.top_k,), -1.0)
+            # a zero row M for the padding slots (a sample without cells has no rows to read)
+            regression = torch.cat([regression, regression.new_zeros((1, regression.shape[1]))])
+            centres = torch.cat([centres, centres.new_zeros((1, 2))])
             for b in range(batch_size):
                 flat = torch.where(batch[:, None] == b, scores, -1.0).flatten()
                 best, order = torch.cat([flat, padding]).sort(descending=True, stable=True)
                 best, order = best[: self.top_k], order[: self.top_k]
-                cell = (order // classes).clamp(max=scores.shape[0])  # row M: the zero row below
-                # a sample without cells has no rows to read: its slots all score -1
-                boxes = decode_box_predictions(
-                    torch.cat([regression, regression.new_zeros((1, regression.shape[1]))])[cell],
-                    torch.cat([centres, centres.new_zeros((1, 2))])[cell],
-                    cell_size,
-                )
+                cell = (order // classes).clamp(max=scores.shape[0])
+                boxes = decode_box_predictions(regression[cell], centres[cell], cell_size)
                 candidates[b].append((boxes, best, ids[order % classes]))
         for parts in candidates:
             boxes, scores, labels = (torch.cat(column) for column in zip(*parts, strict=True))

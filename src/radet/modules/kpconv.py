@@ -494,9 +494,9 @@ class SparseKPConv(KPConv):
         """(rows, table [O', K], the non-zero (row, kernel point) entries grouped by kernel point, their
         influences [E] and kernel points [E] int64 on ``device``), memoised (see :meth:`influences`); in
         an export trace made afresh (constants of the traced graph, never kept beyond it)."""
-        graph = tracing()
-        key = (spacing, device, dtype, None if graph else self.kernel_points.data_ptr())
-        if graph or key not in self._tables:
+        traced = tracing()
+        key = (spacing, device, dtype, None if traced else self.kernel_points.data_ptr())
+        if traced or key not in self._tables:
             # Host work in numpy (float64): constants of the layer, not device reads (but the kernel points)
             offsets = np.asarray(disc_offset_list(self.radius, spacing), dtype=np.float64) * spacing
             kernel_xy = self._host_kernel
@@ -513,7 +513,7 @@ class SparseKPConv(KPConv):
                 torch.from_numpy(kept[row, kernel]).to(device=device, dtype=dtype),
                 torch.from_numpy(kernel.astype(np.int64)).to(device),
             )
-            if graph:
+            if traced:
                 return built
             self._tables[key] = built
         return self._tables[key]

@@ -78,13 +78,13 @@ def radius_pairs(
     # Bucket indices >= 1 and < extent - 1, so the +-1 neighbour buckets never wrap into another row.
     cell = radius * _BUCKET_MARGIN
     origin = all_xy.min(0).values - cell
-    q_bucket = torch.floor((query_xy.double() - origin) / cell).long()
-    s_bucket = torch.floor((support_xy.double() - origin) / cell).long()
+    buckets = torch.floor((all_xy - origin) / cell).long()
+    q_bucket, s_bucket = buckets[:n_q], buckets[n_q : n_q + n_s]
+    extent_tensor = buckets.max(0).values + 2
     if graph:
         check(torch.isfinite(all_xy).all(), "radius_neighbors: non-finite point coordinates")
-        extent = list((torch.floor((all_xy - origin) / cell).long().max(0).values + 2).unbind(0))
+        extent = list(extent_tensor.unbind(0))  # kept as tensors: no read back
     else:
-        extent_tensor = torch.maximum(q_bucket.max(0).values, s_bucket.max(0).values) + 2
         # One read back (a host sync on CUDA) for the bucket grid's extent and the finiteness check.
         *extent, finite = torch.cat([extent_tensor, torch.isfinite(all_xy).all().long()[None]]).tolist()
         if not finite:

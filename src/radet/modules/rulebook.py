@@ -69,6 +69,16 @@ def lookup_sorted(sorted_keys: Tensor, query_keys: Tensor, valid: Tensor | None 
     return torch.where(found, pos, m)
 
 
+def unique_valid_keys(keys: Tensor, valid: Tensor, sentinel: int) -> tuple[Tensor, Tensor]:
+    """(sorted unique keys of the valid entries [U], the row of each entry of ``keys`` among them [keys'
+    shape], U for the invalid ones), by one ``unique`` without boolean compaction: the invalid entries
+    take the ``sentinel`` key (above every valid key), which is appended once so that it is always there,
+    and is the last unique key (dropped). One data-dependent size (U) instead of two."""
+    flat = torch.cat([torch.where(valid, keys, sentinel).reshape(-1), keys.new_full((1,), sentinel)])
+    unique, inverse = torch.unique(flat, sorted=True, return_inverse=True)
+    return unique[:-1], inverse[:-1].view_as(keys)
+
+
 class RuleBookCache:
     """Memo of everything derived from one site structure (rule books, keys, coarser structures).
 
@@ -300,18 +310,14 @@ def neighbor_table(
     """
     h, w = spatial_shape
     m_in = in_coords.shape[0]
-    device = out_coords.device
     plan = _offset_plan(offsets)
-    delta = _plan_tensors(offsets, device)["offsets"]  # [K, 2]
+    delta = _plan_tensors(offsets, out_coords.device)["offsets"]  # [K, 2]
     in_keys = linear_keys(in_coords, spatial_shape)
     qi = out_coords[:, 1:2] + delta[:, 0]  # [M_out, K]
     qj = out_coords[:, 2:3] + delta[:, 1]
     inside = (qi >= 0) & (qi < h) & (qj >= 0) & (qj < w)
     query = (out_coords[:, 0:1] * h + qi) * w + qj
-    in_keys_ext = torch.cat([in_keys, in_keys.new_full((1,), -1)])  # -1 matches no key
-    position = torch.searchsorted(in_keys, query.contiguous())  # in [0, M_in]
-    found = inside & (in_keys_ext.index_select(0, position.view(-1)).view_as(position) == query)
-    table = torch.where(found, position, m_in)
+    table = lookup_sorted(in_keys, query.contiguous(), valid=inside)  # M_in (the shadow) where absent
     return TableRuleBook(table, m_in, plan.centre if identity else None)
 
 
@@ -338,19 +344,14 @@ def strided_table(
     out_shape = strided_output_shape(spatial_shape, stride)
     m, volume = coords.shape[0], kernel_size * kernel_size
     ok, cand = _strided_candidates(coords, out_shape, kernel_size, stride)
-    sentinel = batch_size * out_shape[0] * out_shape[1]
-    cand = torch.where(ok, cand, sentinel)
-    keys, inverse = torch.unique(
-        torch.cat([cand.view(-1), cand.new_full((1,), sentinel)]), sorted=True, return_inverse=True
-    )
-    # The sentinel is the last key: its row takes every invalid candidate (each writes the shadow value)
-    # and is dropped; every other (output, offset) slot has exactly one input (the map is injective).
-    neighbors = torch.full((keys.shape[0] * volume,), m, dtype=torch.int64, device=coords.device)
-    slot = inverse[:-1].view(m, volume) * volume + torch.arange(volume, device=coords.device)
+    keys, output = unique_valid_keys(cand, ok, batch_size * out_shape[0] * out_shape[1])
+    # Row U (past the outputs) takes every invalid candidate (each writes the shadow value) and is dropped;
+    # every other (output, offset) slot has exactly one input (the map is injective).
+    neighbors = torch.full(((keys.shape[0] + 1) * volume,), m, dtype=torch.int64, device=coords.device)
+    slot = output * volume + torch.arange(volume, device=coords.device)
     rows = torch.arange(m, device=coords.device)[:, None].expand(m, volume)
     neighbors.index_put_((slot.reshape(-1),), torch.where(ok, rows, m).reshape(-1))
-    neighbors = neighbors.view(-1, volume)
-    return decode_keys(keys[:-1], out_shape), TableRuleBook(neighbors[:-1], m)
+    return decode_keys(keys, out_shape), TableRuleBook(neighbors.view(-1, volume)[:-1], m)
 
 
 def counts_of(index: Tensor, size: int) -> Tensor:

@@ -14,8 +14,8 @@ from typing import NamedTuple
 import torch
 from torch import Tensor
 
-from radet.modules.graph_mode import check, in_graph_mode, true_if_known
-from radet.modules.rulebook import RuleBookCache, decode_keys, linear_keys
+from radet.modules.graph_mode import check, true_if_known
+from radet.modules.rulebook import RuleBookCache, decode_keys, linear_keys, unique_valid_keys
 
 
 @dataclass(frozen=True)
@@ -143,21 +143,18 @@ class SparseGrid:
                 f"and {tuple(batch_index.shape)}"
             )
         batch_index = batch_index.long()
-        if in_graph_mode() or batch_index.numel():
-            outside = ((batch_index < 0) | (batch_index >= batch_size)).any()
-            check(~outside, f"from_points: batch_index outside [0, {batch_size})")
+        outside = ((batch_index < 0) | (batch_index >= batch_size)).any()
+        check(~outside, f"from_points: batch_index outside [0, {batch_size})")
         shape = grid.shape(stride)
         mask = grid.in_range(xy)
-        # Points out of range get the key just past the grid (the sentinel, appended once so that it is
-        # always there): one unique over all points, no boolean compaction (one host sync, not three).
-        sentinel = batch_size * shape[0] * shape[1]
+        # Points out of range take a sentinel key: one unique over all points, no boolean compaction (one
+        # host sync, not three).
         keys = linear_keys(torch.cat([batch_index[:, None], grid.cell_of(xy, stride)], dim=1), shape)
-        keys = torch.cat([torch.where(mask, keys, sentinel), keys.new_full((1,), sentinel)])
-        keys, inverse = torch.unique(keys, sorted=True, return_inverse=True)
-        point_to_cell = torch.where(mask, inverse[:-1], -1)
+        keys, cell = unique_valid_keys(keys, mask, batch_size * shape[0] * shape[1])
+        point_to_cell = torch.where(mask, cell, -1)
         structure = cls(
-            features=xy.new_zeros((keys.numel() - 1, 0)),
-            coords=decode_keys(keys[:-1], shape),
+            features=xy.new_zeros((keys.numel(), 0)),
+            coords=decode_keys(keys, shape),
             spatial_shape=shape,
             stride=stride,
             batch_size=batch_size,

@@ -18,6 +18,7 @@ from radet.modules.rulebook import (
     linear_keys,
     lookup_sorted,
     strided_output_shape,
+    unique_valid_keys,
 )
 from radet.modules.sparse_grid import SparseGrid
 
@@ -108,10 +109,8 @@ def voxel_padding(grid: SparseGrid) -> SparseGrid:
         qj = grid.coords[:, 2:3] + off[:, 1]
         inside = (qi >= 0) & (qi < h) & (qj >= 0) & (qj < w)
         keys = (grid.coords[:, 0:1] * h + qi) * w + qj
-        if graph:  # the keys outside the grid as a sentinel past the last one (no boolean compaction)
-            sentinel = grid.batch_size * h * w
-            keys = torch.where(inside, keys, sentinel).view(-1)
-            keys = torch.unique(torch.cat([keys, keys.new_full((1,), sentinel)]), sorted=True)[:-1]
+        if graph:  # the keys outside the grid as a sentinel (no boolean compaction)
+            keys, _ = unique_valid_keys(keys, inside, grid.batch_size * h * w)
         else:
             # One boolean selection of the keys, then unique: two host syncs (it was four, one a column;
             # the sentinel form saves one but sorts more).
