@@ -14,6 +14,8 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet "$(TORCH_PIN)"
 	$(BIN)/python -m pip install --quiet -e ".[dev]"
+	# the native sparse-conv op (C++, ~30 s; radet/modules/native.py): built now, not at the first test
+	$(BIN)/python -m radet.modules.native
 	touch $(STAMP)
 
 install: $(STAMP)

@@ -26,7 +26,13 @@ PACKAGE = REPO / "src" / "radet"
 #: What the build reads (pyproject.toml's readme and package-dir); a new input of the build goes here.
 BUILD_INPUTS = ("pyproject.toml", "README.md", "MANIFEST.in", "src", "conf")
 #: Data files of src/radet the package reads at run time (pyproject.toml's package-data).
-PACKAGE_DATA = ("py.typed", "paper_table1.json", "paper_table2.json", "paper_vod.json")
+PACKAGE_DATA = (
+    "py.typed",
+    "paper_table1.json",
+    "paper_table2.json",
+    "paper_vod.json",
+    "modules/csrc/pairs_conv.cpp",
+)
 
 
 def _clean_env() -> dict[str, str]:

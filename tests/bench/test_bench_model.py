@@ -230,3 +230,23 @@ def test_roofline_columns_count_the_layers_macs(tiny_root: Path, capsys: pytest.
     assert re.search(
         r"^target spp_sscn: sparse conv \+ KPConv layers >= 50% of GEMM: \d+% (MET|NOT MET)", report, re.M
     )
+
+
+def test_baseline_form_times_both_forms_of_the_pairs_convolution(
+    tiny_root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--baseline-form torch`` alone gives each variant a baseline row in the torch form, same run."""
+    from radet.modules import native
+
+    if not native.enabled():
+        pytest.skip("the native ops did not build here: both rows would be the torch form")
+    argv = ["--root", str(tiny_root), "--samples", "1", "--repeats", "1", "--warmup", "0", "--threads", "1"]
+    argv += ["--variants", "spp_sscn", "--profile", "none", "--memory-frames", "0", "--no-roofline"]
+    argv += ["--no-neighbors", "--baseline-form", "torch", "--baseline-label", "torch"]
+    argv += ["--overrides", "model.backbone.channels=[8,8,8]", "model.backbone.fpn_channels=8"]
+    assert main(argv) == 0
+    report = capsys.readouterr().out
+    assert "pairs convolution in its native form ([torch]: torch form)" in report
+    assert re.search(r"^spp_sscn \[torch\]\s+\d", report, re.MULTILINE), report
+    assert re.search(rf"^ratio spp_sscn / spp_sscn \[torch\]: latency {NUMBER}, fwd {NUMBER}$", report, re.M)
+    assert native.enabled()  # the pinned rows left the global choice as it was

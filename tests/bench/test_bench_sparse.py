@@ -8,11 +8,14 @@ import torch
 import torch.nn.functional as F
 
 from radet.bench import _spconv, sparse
+from radet.modules import native
 from radet.modules.sparse_conv import SubMConv2d
 from radet.modules.sparse_grid import SparseGrid
 
 HAS_SPCONV = not isinstance(_spconv.load_spconv(torch.device("cpu")), str)  # importable, not just found
 needs_spconv = pytest.mark.skipif(not HAS_SPCONV, reason="spconv not installed (pip install -e .[bench])")
+#: radet's rows of the comparison: its default form, and its torch form beside the native one
+RADET_FORMS = ("radet", _spconv.TORCH_FORM) if native.enabled() else ("radet",)
 
 
 def tiny_grid(seed: int = 0, batch_size: int = 2, shape: tuple[int, int] = (9, 7)) -> SparseGrid:
@@ -44,19 +47,21 @@ def test_comparison_runs_without_spconv(capsys: pytest.CaptureFixture[str]) -> N
     threads = torch.get_num_threads()
     comparison = _spconv.compare(grid, conv, None, repeats=2, warmup=1)
     assert torch.get_num_threads() == threads  # restored after the one-thread comparison
-    assert comparison.agreement is None and list(comparison.times) == ["radet"]
-    assert set(comparison.times["radet"]) == set(_spconv.CELLS)
-    assert all(0 < best <= median for median, best in comparison.times["radet"].values())
+    assert comparison.agreement is None and list(comparison.times) == ["radet", *RADET_FORMS[1:]]
+    for lib in RADET_FORMS:
+        assert set(comparison.times[lib]) == set(_spconv.CELLS)
+        assert all(0 < best <= median for median, best in comparison.times[lib].values())
     assert _spconv.ratios(comparison) is None and _spconv.target_met([comparison]) is None
     _spconv.print_comparisons([comparison], "not available (test)")
     printed = capsys.readouterr().out
     assert "like-for-like SubMConv 3x3 32 -> 64" in printed and "no spconv times" in printed
 
 
-def test_radet_cells_compute_the_dense_convolution() -> None:
+@pytest.mark.parametrize("library", RADET_FORMS)
+def test_radet_cells_compute_the_dense_convolution(library: str) -> None:
     grid, conv = tiny_grid(1), SubMConv2d(32, 64)
     out, grad_f, grad_w = dense_oracle(grid, conv)
-    cells = _spconv.cell_functions(grid, conv, None)["radet"]
+    cells = _spconv.cell_functions(grid, conv, None)[library]
     torch.testing.assert_close(cells["warm fwd"]().features, out)
     torch.testing.assert_close(cells["cold fwd"]().features, out)
     conv.zero_grad(set_to_none=True)
@@ -92,7 +97,7 @@ def test_spconv_matches_radet_and_the_dense_oracle() -> None:
     agreement = comparison.agreement
     assert agreement is not None and agreement.ok, agreement
     assert agreement.warm_reuses_indices
-    assert set(comparison.times) == {"radet", "spconv"}
+    assert set(comparison.times) == {*RADET_FORMS, "spconv"}
     # spconv's layer (radet's weight in its layout) against the oracle, at one thread
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

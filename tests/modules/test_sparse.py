@@ -14,6 +14,7 @@ import torch.nn.functional as F
 
 import radet.modules.sparse_conv as sparse_conv
 from radet.modules.graph_mode import graph_mode
+from radet.modules.native import use_native
 from radet.modules.sparse import (
     BEVGrid,
     SparseBatchNorm,
@@ -148,12 +149,13 @@ def test_from_coords_sorts_dense_and_rejects_duplicates() -> None:
 # Submanifold convolution
 
 
-@pytest.fixture(params=["table", "pairs", "graph"])
+@pytest.fixture(params=["table", "pairs", "pairs-torch", "graph"])
 def conv_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
-    """Run a test through both implementations of rulebook_conv, and through graph mode (neighbour tables
-    built without host reads: radet.modules.graph_mode)."""
+    """Run a test through both implementations of rulebook_conv -- the pairs in their native form (on the
+    CPU, when it builds: radet.modules.native) and in their torch form --, and through graph mode
+    (neighbour tables built without host reads: radet.modules.graph_mode)."""
     monkeypatch.setattr(sparse_conv, "_TABLE_DENSITY", 0.0 if request.param == "table" else 2.0)
-    with graph_mode(request.param == "graph"):
+    with graph_mode(request.param == "graph"), use_native(False if request.param == "pairs-torch" else None):
         yield request.param
 
 

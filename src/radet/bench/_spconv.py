@@ -15,6 +15,10 @@ with more, see DESIGN.md). Four cells a library:
   spconv reuses that very entry.
 - each as forward only (no grad) and as forward + backward (grads of the input features and weight).
 
+radet's rows are its default form (the native pairs convolution when it builds, :mod:`radet.modules.native`)
+and, timed in the same interleaved passes, its torch form (row ``radet torch``); each gets its ratio to
+spconv, and the target is judged on the default form.
+
 Before timing, both must give the same output and gradients (spconv's weight is radet's
 [C_out, C_in, k, k] permuted to its [C_out, k, k, C_in]; radet's (i, j) are spconv's two spatial
 axes in that order). Times of the two libraries are taken interleaved, one call of each cell in turn,
@@ -34,10 +38,13 @@ from typing import Any
 import torch
 from torch import Tensor, nn
 
+from radet.modules import native
 from radet.modules.sparse_conv import SubMConv2d
 from radet.modules.sparse_grid import SparseGrid
 
 CELLS = ("cold fwd", "warm fwd", "cold fwd+bwd", "warm fwd+bwd")
+#: The row of radet's torch form, timed beside the native form when that is selected (radet.modules.native).
+TORCH_FORM = "radet torch"
 INDICE_KEY = "subm"
 
 
@@ -214,6 +221,8 @@ def cell_functions(
         "warm fwd+bwd": lambda: conv(grid.replace_features(feats_g)).features.sum().backward(),
     }
     functions = {"radet": radet}
+    if native.enabled():  # the torch form beside the native one (radet.modules.native), same calls
+        functions[TORCH_FORM] = {cell: _in_torch_form(fn) for cell, fn in radet.items()}
     if spconv is not None:
         layer = spconv_layer(spconv, conv)
         indices = spconv_indices(grid)
@@ -234,6 +243,14 @@ def cell_functions(
             "warm fwd+bwd": lambda: layer(warm_g).features.sum().backward(),
         }
     return functions
+
+
+def _in_torch_form(fn: Callable[[], object]) -> Callable[[], object]:
+    def run() -> object:
+        with native.use_native(False):
+            return fn()
+
+    return run
 
 
 def _no_grad(fn: Callable[[], object]) -> Callable[[], object]:
@@ -285,11 +302,11 @@ def compare(
     return Comparison(layer, grid.batch_size, grid.num_sites, agreement, times)
 
 
-def ratios(comparison: Comparison) -> dict[str, tuple[float, float]] | None:
-    """cell -> radet / spconv of the medians and of the best runs; None without spconv times."""
-    if "spconv" not in comparison.times:
+def ratios(comparison: Comparison, library: str = "radet") -> dict[str, tuple[float, float]] | None:
+    """cell -> ``library`` / spconv of the medians and of the best runs; None without spconv times."""
+    if "spconv" not in comparison.times or library not in comparison.times:
         return None
-    radet, other = comparison.times["radet"], comparison.times["spconv"]
+    radet, other = comparison.times[library], comparison.times["spconv"]
     return {c: (radet[c][0] / other[c][0], radet[c][1] / other[c][1]) for c in CELLS}
 
 
@@ -311,16 +328,18 @@ def print_comparisons(comparisons: list[Comparison], spconv_status: str) -> None
         "with more)"
     )
     print("   cold = indices / rule book built inside the call; warm = cached; ms, median (best)")
-    print(f"{'batch':>5} {'sites':>6}  {'':<13}" + "".join(f"{c:>18}" for c in CELLS))
+    print(f"{'batch':>5} {'sites':>6}  {'':<19}" + "".join(f"{c:>18}" for c in CELLS))
     for comp in comparisons:
         lead = f"{comp.batch_size:>5} {comp.num_sites:>6}  "
         for lib, cells in comp.times.items():
             row = "".join(f"{m * 1e3:>9.2f} ({b * 1e3:6.2f})" for m, b in (cells[c] for c in CELLS))
-            print(lead + f"{lib:<13}" + row)
-        r = ratios(comp)
-        if r is not None:
-            print(lead + f"{'radet/spconv':<13}" + "".join(f"{m:>9.2f} ({b:6.2f})" for m, b in r.values()))
-        elif comp.agreement is not None:
+            print(lead + f"{lib:<19}" + row)
+        for lib in (lib for lib in comp.times if lib != "spconv"):
+            r = ratios(comp, lib)
+            if r is not None:
+                label = f"{lib}/spconv"
+                print(lead + f"{label:<19}" + "".join(f"{m:>9.2f} ({b:6.2f})" for m, b in r.values()))
+        if "spconv" not in comp.times and comp.agreement is not None:
             print(lead + "spconv: not timed, its outputs differ from radet's")
     met = target_met(comparisons)
     verdict = "no spconv times" if met is None else ("MET" if met else "NOT MET")

@@ -45,9 +45,11 @@ the settings before the whole-radius KPConv (DPVCN variants: the options of the 
 ``model.backbone.block.max_neighbors=16 model.backbone.block.skip_padding_zeros=false
 model.backbone.fpn_layers=1``; or KPConv's other order of summation,
 ``model.backbone.block.kpconv_form=disc`` as the baseline of ``--overrides
-model.backbone.block.kpconv_form=auto``. The per-layer roofline of a variant (``--roofline-layers``)
-is then printed for its baseline row too, each KPConv's kind naming the form it ran
-(``KPConv/disc``, ``KPConv/kernel``).
+model.backbone.block.kpconv_form=auto``. ``--baseline-form torch`` runs the baseline rows with the sparse
+convolutions' torch form, the others with the native one (:mod:`radet.modules.native`): e.g. ``--baseline-form
+torch --baseline-label torch`` alone times both forms of every variant. The per-layer roofline of a
+variant (``--roofline-layers``) is then printed for its baseline row too, each KPConv's kind naming the
+form it ran (``KPConv/disc``, ``KPConv/kernel``).
 
 Without ``--root`` a synthetic dataset (``--generate-scenes`` x ``--generate-duration`` s) is
 generated into a temporary folder and removed at the end; the index cache always goes to a
@@ -72,6 +74,7 @@ from radet.bench._profile import module_profile, print_profile, top_ops
 from radet.bench._roofline import measure_roofline, print_layers, print_summary
 from radet.bench._table import print_table
 from radet.bench._timing import VariantStats, check_stages, time_interleaved
+from radet.modules import native
 from radet.variants import TABLE1, model_choices
 
 #: Table I of the paper, FPS [Hz]. (The text, Sec. IV, gives 31.48 Hz for SPP-DPVCN too; the table's
@@ -160,16 +163,22 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
             root, args.version, args.split, args.samples, device, work / "cache", args.overrides
         )
     models = {v: build_model(v, args.overrides, device, args.seed) for v in args.variants}
-    if args.baseline_overrides:
+    baseline = bool(args.baseline_overrides) or args.baseline_form is not None
+    if baseline:
         for v in args.variants:
             overrides = [*args.overrides, *args.baseline_overrides]
-            models[f"{v} [{args.baseline_label}]"] = build_model(v, overrides, device, args.seed)
+            models[f"{v} [{args.baseline_label}]"] = model = build_model(v, overrides, device, args.seed)
+            if args.baseline_form is not None:
+                native.pin_form(model, args.baseline_form == "native")
     print(
         f"dataset: {args.root or 'synthetic'} ({args.version}, split {args.split}), {len(frames)} frames at "
         f"batch 1, {statistics.fmean(f.num_points for f in frames):.1f} points/frame; {args.warmup} warm-up "
         f"frames per variant, {args.repeats} repeats (variants interleaved per pass); paper configs"
         + (f" with overrides {list(args.overrides)}" if args.overrides else "")
-        + f"; eval, no_grad, random weights (seed {args.seed})"
+        + f"; eval, no_grad, random weights (seed {args.seed}); pairs convolution in its "
+        + ("native" if native.enabled() else "torch")
+        + " form"
+        + (f" ([{args.baseline_label}]: {args.baseline_form} form)" if args.baseline_form else "")
     )
     stats = {name: VariantStats.of_model(name, model) for name, model in models.items()}
     for name, model in models.items():
@@ -180,7 +189,7 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
     print()
     print_table(stats, frames, PAPER_FPS)
     print_ratios(stats)
-    if args.baseline_overrides:
+    if baseline:
         print_baseline_ratios(stats, args.baseline_label)
     if args.roofline:
         rooflines = {
@@ -189,7 +198,7 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
         print_summary(rooflines)
         for v in [v for v in args.variants if profile_wanted(v, args.roofline_layers)]:
             print_layers(v, rooflines[v])
-            if args.baseline_overrides:  # the same layers with the baseline's settings, beside them
+            if baseline:  # the same layers with the baseline's settings, beside them
                 print_layers(f"{v} [{args.baseline_label}]", rooflines[f"{v} [{args.baseline_label}]"])
     if args.neighbors:
         print_all_neighborhoods(models, frames, args.variants[0], args.overrides)
@@ -235,6 +244,13 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         default=[],
         metavar="OVERRIDE",
         help="also time every variant with these Hydra overrides, in the same passes",
+    )
+    parser.add_argument(
+        "--baseline-form",
+        choices=["native", "torch"],
+        default=None,
+        help="also time every variant with the pairs convolution in this form (radet.modules.native), "
+        "in the same passes (with --baseline-overrides: both apply to the baseline rows)",
     )
     parser.add_argument("--baseline-label", default="baseline", help="label of the baseline rows")
     args = parser.parse_args(argv)

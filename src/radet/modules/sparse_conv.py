@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from radet.modules import native
 from radet.modules.graph_mode import in_graph_mode
 from radet.modules.rulebook import (
     RuleBook,
@@ -118,6 +119,19 @@ class _PairsConv(torch.autograd.Function):
         dtype = (features[:0] @ weight[0]).dtype  # the product's dtype (autocast's if enabled)
         ctx.product_dtype = dtype
         accumulate = torch.promote_types(dtype, torch.float32)
+        plain = dtype == accumulate == features.dtype == weight.dtype and not torch.is_autocast_enabled()
+        ctx.native = plain and native.pairs_conv_native(features, weight)
+        if ctx.native:  # the same loop in one C++ call (radet.modules.native)
+            return torch.ops.radet.pairs_conv_forward(
+                features,
+                weight,
+                rulebook.in_index,
+                rulebook.out_index,
+                list(rulebook.counts),
+                rulebook.num_outputs,
+                -1 if centre is None else centre,
+                None if bias is None else bias.to(dtype),
+            )
         if centre is not None:
             if bias is not None:
                 out = torch.addmm(bias.to(dtype), features, weight[centre]).to(accumulate)
@@ -127,7 +141,6 @@ class _PairsConv(torch.autograd.Function):
             out = features.new_zeros((rulebook.num_outputs, c_out), dtype=accumulate)
             if bias is not None:
                 out += bias.to(accumulate)
-        plain = dtype == accumulate == features.dtype == weight.dtype and not torch.is_autocast_enabled()
         largest = max((n for kk, n in enumerate(rulebook.counts) if kk != centre), default=0)
         if plain and largest:
             gathered = features.new_empty((largest, c_in))
@@ -155,10 +168,30 @@ class _PairsConv(torch.autograd.Function):
         # the products in the forward pass's dtype (the backward pass runs outside autocast)
         features, weight = features_in.to(ctx.product_dtype), weight_in.to(ctx.product_dtype)
         grad_out = grad_out.to(ctx.product_dtype).contiguous()
+        centre = rulebook.identity_offset
+        grad_bias = grad_out.sum(0) if ctx.has_bias and ctx.needs_input_grad[3] else None
+        if ctx.native:  # float32 / float64 throughout: no dtype to restore
+            grad_features, grad_weight = torch.ops.radet.pairs_conv_backward(
+                grad_out,
+                features,
+                weight,
+                rulebook.in_index,
+                rulebook.out_index,
+                list(rulebook.counts),
+                -1 if centre is None else centre,
+                need_features,
+                need_weight,
+            )
+            # (the op returns empty tensors for the gradients not asked for)
+            return (
+                (grad_features if need_features else None),
+                (grad_weight if need_weight else None),
+                None,
+                grad_bias,
+            )
         accumulate = torch.promote_types(features_in.dtype, torch.float32)
         grad_features = features.new_zeros(features.shape, dtype=accumulate) if need_features else None
         grad_weight = torch.zeros_like(weight_in) if need_weight else None
-        centre = rulebook.identity_offset
         k, c_in, c_out = weight.shape
         plain = features.dtype == accumulate == weight_in.dtype == features_in.dtype
         largest = max((n for kk, n in enumerate(rulebook.counts) if kk != centre), default=0)
@@ -196,7 +229,8 @@ class _PairsConv(torch.autograd.Function):
             start += n
         if grad_features is not None:
             grad_features = grad_features.to(features_in.dtype)
-        grad_bias = grad_out.sum(0).to(accumulate) if ctx.has_bias and ctx.needs_input_grad[3] else None
+        if grad_bias is not None:
+            grad_bias = grad_bias.to(accumulate)
         return grad_features, grad_weight, None, grad_bias
 
 

@@ -1,0 +1,185 @@
+// Gather-GEMM-scatter over a rule book's pairs, one offset after another, in one call: the native form
+// of radet.modules.sparse_conv._PairsConv (float32 / float64, CPU, contiguous). Python stays the
+// reference: radet.modules.native builds this file with torch.utils.cpp_extension and
+// tests/modules/test_native.py holds it equal to the torch form and to F.conv2d.
+//
+// Why: a small sparse layer (10^3 sites, 9 offsets, 32-64 channels) spends as much time in the
+// per-offset torch calls of the Python loop (index_select, mm, index_add_, slicing; ~5 us each) as
+// in its GEMMs. Here each offset costs one GEMM call (at::mm_out into buffers allocated once per
+// call, as spconv does) and two plain row loops.
+//
+// Rule book layout (radet.modules.rulebook.RuleBook): in_index / out_index [P] int64, pairs grouped
+// by offset, counts[k] pairs for offset k; `centre` is the identity offset (pairs (m, m) for every
+// site, no gather or scatter) or -1.
+
+#include <ATen/ATen.h>
+#include <ATen/Parallel.h>
+#include <torch/library.h>
+
+#include <algorithm>
+#include <cstring>
+#include <tuple>
+#include <vector>
+
+namespace {
+
+constexpr int64_t kGrainRows = 256;
+
+void check_inputs(const at::Tensor& features, const at::Tensor& weight, const at::Tensor& in_index,
+                  const at::Tensor& out_index, at::IntArrayRef counts) {
+  TORCH_CHECK(features.device().is_cpu() && weight.device().is_cpu(), "radet pairs_conv: CPU tensors only");
+  TORCH_CHECK(features.dim() == 2 && weight.dim() == 3, "radet pairs_conv: features [M, C_in], weight [K, C_in, C_out]");
+  TORCH_CHECK(features.size(1) == weight.size(1), "radet pairs_conv: features have ", features.size(1),
+              " channels, the weight expects ", weight.size(1));
+  TORCH_CHECK(static_cast<int64_t>(counts.size()) == weight.size(0), "radet pairs_conv: ", counts.size(),
+              " offset counts for a weight of ", weight.size(0), " offsets");
+  TORCH_CHECK(features.scalar_type() == weight.scalar_type(), "radet pairs_conv: features and weight dtypes differ");
+  TORCH_CHECK(in_index.scalar_type() == at::kLong && out_index.scalar_type() == at::kLong,
+              "radet pairs_conv: int64 indices");
+  int64_t total = 0;
+  for (int64_t n : counts) total += n;
+  TORCH_CHECK(in_index.numel() == total && out_index.numel() == total, "radet pairs_conv: ", total,
+              " pairs counted, ", in_index.numel(), " / ", out_index.numel(), " indices given");
+}
+
+int64_t largest_count(at::IntArrayRef counts, int64_t centre) {
+  int64_t largest = 0;
+  for (int64_t k = 0; k < static_cast<int64_t>(counts.size()); ++k)
+    if (k != centre) largest = std::max(largest, counts[k]);
+  return largest;
+}
+
+// dst[p, :] = src[index[p], :] for p < n (rows of `width` values).
+template <typename scalar_t>
+void gather_rows(scalar_t* dst, const scalar_t* src, const int64_t* index, int64_t n, int64_t width) {
+  at::parallel_for(0, n, kGrainRows, [&](int64_t begin, int64_t end) {
+    for (int64_t p = begin; p < end; ++p)
+      std::memcpy(dst + p * width, src + index[p] * width, sizeof(scalar_t) * width);
+  });
+}
+
+// dst[index[p], :] += src[p, :] for p < n. Serial: the op's contract does not promise distinct indices
+// within an offset (an offset rule book has them, a hand-made one need not).
+template <typename scalar_t>
+void scatter_add_rows(scalar_t* dst, const scalar_t* src, const int64_t* index, int64_t n, int64_t width) {
+  for (int64_t p = 0; p < n; ++p) {
+    scalar_t* row = dst + index[p] * width;
+    const scalar_t* add = src + p * width;
+    for (int64_t c = 0; c < width; ++c) row[c] += add[c];
+  }
+}
+
+at::Tensor pairs_conv_forward(const at::Tensor& features_in, const at::Tensor& weight_in,
+                              const at::Tensor& in_index_in, const at::Tensor& out_index_in,
+                              at::IntArrayRef counts, int64_t num_outputs, int64_t centre,
+                              const c10::optional<at::Tensor>& bias) {
+  check_inputs(features_in, weight_in, in_index_in, out_index_in, counts);
+  const auto features = features_in.contiguous();
+  const auto weight = weight_in.contiguous();
+  const auto in_index = in_index_in.contiguous();
+  const auto out_index = out_index_in.contiguous();
+  const int64_t c_in = weight.size(1), c_out = weight.size(2);
+  at::Tensor out;
+  if (centre >= 0) {
+    TORCH_CHECK(features.size(0) == num_outputs, "radet pairs_conv: an identity offset needs M_in == M_out");
+    out = bias.has_value() && bias->defined() ? at::addmm(*bias, features, weight[centre])
+                                              : at::mm(features, weight[centre]);
+  } else {
+    out = at::zeros({num_outputs, c_out}, features.options());
+    if (bias.has_value() && bias->defined()) out += *bias;
+  }
+  const int64_t largest = largest_count(counts, centre);
+  if (largest == 0) return out;
+  auto gathered = at::empty({largest, c_in}, features.options());
+  auto products = at::empty({largest, c_out}, features.options());
+  AT_DISPATCH_FLOATING_TYPES(features.scalar_type(), "radet_pairs_conv_forward", [&] {
+    const int64_t* in_ptr = in_index.data_ptr<int64_t>();
+    const int64_t* out_ptr = out_index.data_ptr<int64_t>();
+    int64_t start = 0;
+    for (int64_t k = 0; k < static_cast<int64_t>(counts.size()); ++k) {
+      const int64_t n = counts[k];
+      if (n && k != centre) {
+        gather_rows(gathered.data_ptr<scalar_t>(), features.data_ptr<scalar_t>(), in_ptr + start, n, c_in);
+        auto product = products.narrow(0, 0, n);
+        at::mm_out(product, gathered.narrow(0, 0, n), weight[k]);
+        scatter_add_rows(out.data_ptr<scalar_t>(), products.data_ptr<scalar_t>(), out_ptr + start, n, c_out);
+      }
+      start += n;
+    }
+  });
+  return out;
+}
+
+// (grad_features [M_in, C_in] or an empty tensor, grad_weight [K, C_in, C_out] or an empty tensor).
+std::tuple<at::Tensor, at::Tensor> pairs_conv_backward(const at::Tensor& grad_out_in, const at::Tensor& features_in,
+                                                       const at::Tensor& weight_in, const at::Tensor& in_index_in,
+                                                       const at::Tensor& out_index_in, at::IntArrayRef counts,
+                                                       int64_t centre, bool need_features, bool need_weight) {
+  check_inputs(features_in, weight_in, in_index_in, out_index_in, counts);
+  const auto grad_out = grad_out_in.contiguous();
+  const auto features = features_in.contiguous();
+  const auto weight = weight_in.contiguous();
+  const auto in_index = in_index_in.contiguous();
+  const auto out_index = out_index_in.contiguous();
+  const int64_t c_in = weight.size(1), c_out = weight.size(2);
+  at::Tensor grad_features, grad_weight;
+  if (need_features)
+    grad_features = centre >= 0 ? at::mm(grad_out, weight[centre].t()) : at::zeros_like(features);
+  if (need_weight) grad_weight = at::empty_like(weight);
+  const int64_t largest = largest_count(counts, centre);
+  at::Tensor grads, inputs, products;
+  if (largest) {
+    grads = at::empty({largest, c_out}, features.options());
+    if (need_weight) inputs = at::empty({largest, c_in}, features.options());
+    if (need_features) products = at::empty({largest, c_in}, features.options());
+  }
+  AT_DISPATCH_FLOATING_TYPES(features.scalar_type(), "radet_pairs_conv_backward", [&] {
+    const int64_t* in_ptr = in_index.data_ptr<int64_t>();
+    const int64_t* out_ptr = out_index.data_ptr<int64_t>();
+    int64_t start = 0;
+    for (int64_t k = 0; k < static_cast<int64_t>(counts.size()); ++k) {
+      const int64_t n = counts[k];
+      if (n == 0) {
+        if (need_weight) grad_weight[k].zero_();
+      } else if (k == centre) {
+        if (need_weight) {
+          auto slot = grad_weight[k];
+          at::mm_out(slot, features.t(), grad_out);
+        }
+      } else {
+        gather_rows(grads.data_ptr<scalar_t>(), grad_out.data_ptr<scalar_t>(), out_ptr + start, n, c_out);
+        auto g = grads.narrow(0, 0, n);
+        if (need_weight) {
+          gather_rows(inputs.data_ptr<scalar_t>(), features.data_ptr<scalar_t>(), in_ptr + start, n, c_in);
+          auto slot = grad_weight[k];
+          at::mm_out(slot, inputs.narrow(0, 0, n).t(), g);
+        }
+        if (need_features) {
+          auto product = products.narrow(0, 0, n);
+          at::mm_out(product, g, weight[k].t());
+          scatter_add_rows(grad_features.data_ptr<scalar_t>(), products.data_ptr<scalar_t>(), in_ptr + start, n,
+                           c_in);
+        }
+      }
+      start += n;
+    }
+  });
+  return {need_features ? grad_features : at::empty({0}, features.options()),
+          need_weight ? grad_weight : at::empty({0}, features.options())};
+}
+
+}  // namespace
+
+TORCH_LIBRARY(radet, m) {
+  m.def(
+      "pairs_conv_forward(Tensor features, Tensor weight, Tensor in_index, Tensor out_index, int[] counts, "
+      "int num_outputs, int centre, Tensor? bias) -> Tensor");
+  m.def(
+      "pairs_conv_backward(Tensor grad_out, Tensor features, Tensor weight, Tensor in_index, Tensor out_index, "
+      "int[] counts, int centre, bool need_features, bool need_weight) -> (Tensor, Tensor)");
+}
+
+TORCH_LIBRARY_IMPL(radet, CPU, m) {
+  m.impl("pairs_conv_forward", &pairs_conv_forward);
+  m.impl("pairs_conv_backward", &pairs_conv_backward);
+}

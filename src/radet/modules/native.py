@@ -1,0 +1,166 @@
+"""radet's native CPU ops (``csrc/``), built with ``torch.utils.cpp_extension`` on first use.
+
+One op pair today: ``torch.ops.radet.pairs_conv_forward`` / ``pairs_conv_backward``, the gather-GEMM-scatter
+of :class:`~radet.modules.sparse_conv._PairsConv` over all offsets of a rule book in one call (float32 /
+float64 CPU tensors). The torch form stays the reference and the fallback; the two give the same numbers
+(tests/modules/test_native.py, against each other and against ``F.conv2d``).
+
+Which form runs:
+- ``RADET_NATIVE=0`` in the environment, or :func:`use_native` ``(False)``: the torch form everywhere.
+- otherwise the native form on CPU when it builds; a build that fails (no C++ compiler, no ninja) is
+  reported once as a warning with the reason, and the torch form runs.
+
+``make install`` builds it (``python -m radet.modules.native``), so that the first training or test run
+does not pay the ~20-40 s compile; the build lands in :func:`build_folder` (one per torch version and
+source).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import torch
+from torch import nn
+from torch.utils.hooks import RemovableHandle
+
+log = logging.getLogger(__name__)
+
+SOURCES = (Path(__file__).parent / "csrc" / "pairs_conv.cpp",)
+_NAME = "radet_native"
+
+_state: dict[str, object] = {"loaded": None, "error": None, "enabled": None}
+
+
+def _env_enabled() -> bool:
+    value = os.environ.get("RADET_NATIVE", "1").strip().lower()
+    if value not in ("0", "1", "false", "true", "off", "on", "no", "yes"):
+        raise ValueError(f"RADET_NATIVE={value!r}: expected 1 (native ops when they build) or 0 (torch only)")
+    return value in ("1", "true", "on", "yes")
+
+
+def build(verbose: bool = False) -> None:
+    """Compiles and loads the ops (no-op when loaded); raises the build's error."""
+    if _state["loaded"]:
+        return
+    from torch.utils.cpp_extension import load
+
+    folder = build_folder()
+    folder.mkdir(parents=True, exist_ok=True)
+    load(
+        name=_NAME,
+        sources=[str(path) for path in SOURCES],
+        extra_cflags=["-O3"],
+        build_directory=str(folder),
+        is_python_module=False,
+        verbose=verbose,
+    )
+    _state["loaded"] = True
+
+
+def build_folder() -> Path:
+    """Where the build goes: ``$RADET_NATIVE_DIR`` (default ``~/.cache/radet/native``) /
+    ``torch<version>-<hash of the sources>``: checkouts with the same sources share one build, a changed
+    source gets its own (torch's default folder is one per extension name, which two checkouts would
+    rebuild in turn)."""
+    root = os.environ.get("RADET_NATIVE_DIR") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "radet", "native"
+    )
+    digest = hashlib.sha256(b"".join(path.read_bytes() for path in SOURCES)).hexdigest()[:16]
+    return Path(root) / f"torch{torch.__version__}-{digest}"
+
+
+def available() -> bool:
+    """Whether the native ops are loaded (building them on the first call; a failure is warned once)."""
+    if _state["loaded"] is None:
+        try:
+            build()
+        except Exception as error:  # noqa: BLE001 -- any build failure means: the torch form
+            _state["loaded"], _state["error"] = False, f"{type(error).__name__}: {error}".splitlines()[0]
+            warnings.warn(
+                f"radet native ops unavailable ({_state['error']}); the torch form runs "
+                "(RADET_NATIVE=0 selects it without trying the build)",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+    return bool(_state["loaded"])
+
+
+def enabled() -> bool:
+    """Whether the native form is selected (:func:`use_native`, else ``RADET_NATIVE``) and available."""
+    selected = _state["enabled"]
+    if selected is None:
+        selected = _env_enabled()
+    return bool(selected) and available()
+
+
+@contextmanager
+def use_native(enabled: bool | None) -> Iterator[None]:
+    """Selects the native form (True), the torch form (False) or the environment's choice (None) inside
+    the block."""
+    before = _state["enabled"]
+    _state["enabled"] = enabled
+    try:
+        yield
+    finally:
+        _state["enabled"] = before
+
+
+def pin_form(module: nn.Module, enabled: bool) -> list[RemovableHandle]:
+    """Makes ``module`` and each of its direct children run in the native (True) or torch (False) form
+    whenever they are called, whatever the global choice (forward pre- and post-hooks; the previous
+    choice is restored after each call). For comparing both forms in one process (``radet.bench model
+    --baseline-form torch``); forward passes only: a backward pass runs under the global choice.
+    Returns the hooks' handles (``.remove()`` them to undo)."""
+    saved: list[object] = []
+
+    def enter(*_: object) -> None:
+        saved.append(_state["enabled"])
+        _state["enabled"] = enabled
+
+    def leave(*_: object) -> None:
+        _state["enabled"] = saved.pop()
+
+    handles = []
+    for part in (module, *module.children()):
+        handles += [
+            part.register_forward_pre_hook(enter),
+            part.register_forward_hook(leave, always_call=True),
+        ]
+    return handles
+
+
+def pairs_conv_native(features: torch.Tensor, weight: torch.Tensor) -> bool:
+    """Whether the native pairs convolution takes these operands: CPU, float32 / float64, one dtype, no
+    autocast, and the native form selected."""
+    return (
+        features.device.type == "cpu"
+        and weight.device.type == "cpu"
+        and features.dtype in (torch.float32, torch.float64)
+        and weight.dtype == features.dtype
+        and not torch.is_autocast_enabled()
+        and enabled()
+    )
+
+
+def main() -> None:
+    """``python -m radet.modules.native``: build the ops now (``make install`` runs it)."""
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    if not _env_enabled():
+        log.info("RADET_NATIVE=0: the native ops are not built")
+        return
+    try:
+        build(verbose=False)
+    except Exception as error:  # noqa: BLE001
+        log.warning("radet native ops did not build (%s); the torch form will run", error)
+        return
+    log.info("radet native ops built and loaded: %s", ", ".join(str(p.name) for p in SOURCES))
+
+
+if __name__ == "__main__":
+    main()
