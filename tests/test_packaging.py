@@ -31,7 +31,7 @@ PACKAGE_DATA = (
     "paper_table1.json",
     "paper_table2.json",
     "paper_vod.json",
-    "modules/csrc/pairs_conv.cpp",
+    "modules/csrc/sparse_ops.cpp",
 )
 
 

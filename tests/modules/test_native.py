@@ -1,5 +1,5 @@
-"""The native pairs convolution (radet.modules.native, csrc/pairs_conv.cpp) against a brute-force loop over
-the pairs and against the torch form; the selection of the form; the fallback when the build fails.
+"""The native ops (radet.modules.native, csrc/sparse_ops.cpp) against brute-force loops and against the torch
+forms: the pairs convolution, the rule books; the selection of the form; the fallback when the build fails.
 
 The layer-level oracles (F.conv2d for SubMConv2d / SparseConv2d, brute-force KPConv) run through both
 forms as well: test_sparse.py's ``conv_path`` fixture has a "pairs-torch" case beside "pairs", and the
@@ -14,7 +14,13 @@ from torch import nn
 
 from radet.modules import native
 from radet.modules.kpconv import SparseKPConv
-from radet.modules.rulebook import RuleBook, disc_offset_list, offset_rulebook
+from radet.modules.rulebook import (
+    RuleBook,
+    disc_offset_list,
+    kernel_offset_list,
+    offset_rulebook,
+    submanifold_rulebook,
+)
 from radet.modules.sparse_conv import rulebook_conv
 from radet.modules.sparse_grid import BEVGrid, SparseGrid
 from radet.modules.sparse_ops import voxel_padding
@@ -214,3 +220,77 @@ def test_a_failed_build_warns_once_and_the_torch_form_runs(monkeypatch: pytest.M
     )
     out = rulebook_conv(features, weight, rulebook, algorithm="pairs")
     torch.testing.assert_close(out, brute_force(features, weight, rulebook), rtol=1e-12, atol=1e-12)
+
+
+def rulebooks_in_both_forms(build):
+    """``build()`` with the native form, then with the torch form."""
+    with native.use_native(True):
+        native_rulebook = build()
+    with native.use_native(False):
+        torch_rulebook = build()
+    return native_rulebook, torch_rulebook
+
+
+def assert_same_rulebook(got: RuleBook, want: RuleBook) -> None:
+    assert got.counts == want.counts and got.identity_offset == want.identity_offset
+    assert (got.num_inputs, got.num_outputs) == (want.num_inputs, want.num_outputs)
+    torch.testing.assert_close(got.in_index, want.in_index, rtol=0, atol=0)
+    torch.testing.assert_close(got.out_index, want.out_index, rtol=0, atol=0)
+    if want.candidates is None:
+        assert got.candidates is None
+    else:
+        torch.testing.assert_close(got.candidates, want.candidates, rtol=0, atol=0)
+
+
+def brute_force_pairs(in_coords, out_coords, offsets) -> list[tuple[int, int, int]]:
+    """(offset, input, output) of every output o and offset d with an active input at o + d."""
+    where = {tuple(c): s for s, c in enumerate(in_coords.tolist())}
+    return [
+        (k, where[(b, i + di, j + dj)], o)
+        for k, (di, dj) in enumerate(offsets)
+        for o, (b, i, j) in enumerate(out_coords.tolist())
+        if (b, i + di, j + dj) in where
+    ]
+
+
+def pairs_of(rulebook: RuleBook) -> list[tuple[int, int, int]]:
+    ks = torch.repeat_interleave(torch.arange(len(rulebook.counts)), torch.tensor(rulebook.counts))
+    return list(zip(ks.tolist(), rulebook.in_index.tolist(), rulebook.out_index.tolist(), strict=True))
+
+
+@needs_native
+@pytest.mark.parametrize(("kernel_size", "dilation"), [(3, 1), (5, 1), (3, 2)])
+def test_native_submanifold_rulebook_equals_the_torch_one(kernel_size: int, dilation: int) -> None:
+    grid = random_grid(seed=kernel_size + dilation, shape=(15, 13), density=0.3)
+    native_rb, torch_rb = rulebooks_in_both_forms(
+        lambda: submanifold_rulebook(grid.coords, grid.spatial_shape, kernel_size, dilation, grid.batch_size)
+    )
+    assert_same_rulebook(native_rb, torch_rb)
+    offsets = kernel_offset_list(kernel_size, dilation)
+    assert sorted(pairs_of(native_rb)) == sorted(brute_force_pairs(grid.coords, grid.coords, offsets))
+
+
+@needs_native
+@pytest.mark.parametrize("cap", [None, 1, 6])
+@pytest.mark.parametrize("direction", ["into a superset", "from a superset"])
+def test_native_offset_rulebook_equals_the_torch_one(cap, direction: str) -> None:
+    """A disc of offsets between a structure and its voxel padding, both ways, with and without a cap
+    (the torch code searches from the smaller side without one, from the outputs with one)."""
+    grid = random_grid(seed=21, shape=(16, 14), density=0.15)
+    padded = voxel_padding(grid)
+    source, target = (grid, padded) if direction == "into a superset" else (padded, grid)
+    offsets = disc_offset_list(2.5, 1.0)
+    native_rb, torch_rb = rulebooks_in_both_forms(
+        lambda: offset_rulebook(source.coords, target.coords, grid.spatial_shape, offsets, max_per_output=cap)
+    )
+    assert_same_rulebook(native_rb, torch_rb)
+    if cap is None:
+        assert sorted(pairs_of(native_rb)) == sorted(brute_force_pairs(source.coords, target.coords, offsets))
+
+
+@needs_native
+def test_native_rulebook_refuses_unsorted_coordinates() -> None:
+    grid = random_grid(seed=2)
+    shuffled = grid.coords.flip(0)
+    with native.use_native(True), pytest.raises(RuntimeError, match="not sorted by key"):
+        offset_rulebook(shuffled, grid.coords, grid.spatial_shape, kernel_offset_list(3))

@@ -1,9 +1,14 @@
 """radet's native CPU ops (``csrc/``), built with ``torch.utils.cpp_extension`` on first use.
 
-One op pair today: ``torch.ops.radet.pairs_conv_forward`` / ``pairs_conv_backward``, the gather-GEMM-scatter
-of :class:`~radet.modules.sparse_conv._PairsConv` over all offsets of a rule book in one call (float32 /
-float64 CPU tensors). The torch form stays the reference and the fallback; the two give the same numbers
-(tests/modules/test_native.py, against each other and against ``F.conv2d``).
+The ops (``torch.ops.radet.*``, CPU):
+- ``pairs_conv_forward`` / ``pairs_conv_backward``: the gather-GEMM-scatter of
+  :class:`~radet.modules.sparse_conv._PairsConv` over all offsets of a rule book in one call (float32 /
+  float64);
+- ``offset_rulebook``: the rule books of :func:`~radet.modules.rulebook.offset_rulebook` and
+  :func:`~radet.modules.rulebook.submanifold_rulebook` (the same pairs in the same order).
+
+The torch forms stay the reference and the fallback; the two give the same numbers
+(tests/modules/test_native.py, against each other and against brute-force loops and ``F.conv2d``).
 
 Which form runs:
 - ``RADET_NATIVE=0`` in the environment, or :func:`use_native` ``(False)``: the torch form everywhere.
@@ -29,9 +34,11 @@ import torch
 from torch import nn
 from torch.utils.hooks import RemovableHandle
 
+from radet.modules.graph_mode import tracing
+
 log = logging.getLogger(__name__)
 
-SOURCES = (Path(__file__).parent / "csrc" / "pairs_conv.cpp",)
+SOURCES = (Path(__file__).parent / "csrc" / "sparse_ops.cpp",)
 _NAME = "radet_native"
 
 _state: dict[str, object] = {"loaded": None, "error": None, "enabled": None}
@@ -135,11 +142,18 @@ def pin_form(module: nn.Module, enabled: bool) -> list[RemovableHandle]:
     return handles
 
 
+def rulebook_native(*coords: torch.Tensor) -> bool:
+    """Whether the native rule book is built for these coordinates: CPU, not while tracing (an export
+    takes the torch code), and the native form selected."""
+    return all(c.device.type == "cpu" for c in coords) and not tracing() and enabled()
+
+
 def pairs_conv_native(features: torch.Tensor, weight: torch.Tensor) -> bool:
     """Whether the native pairs convolution takes these operands: CPU, float32 / float64, one dtype, no
-    autocast, and the native form selected."""
+    autocast, not while tracing, and the native form selected."""
     return (
-        features.device.type == "cpu"
+        not tracing()
+        and features.device.type == "cpu"
         and weight.device.type == "cpu"
         and features.dtype in (torch.float32, torch.float64)
         and weight.dtype == features.dtype

@@ -20,6 +20,7 @@ from typing import Any, TypeVar
 import torch
 from torch import Tensor
 
+from radet.modules import native
 from radet.modules.graph_mode import constant_cache
 
 T = TypeVar("T")
@@ -567,6 +568,8 @@ def offset_rulebook(
     if max_per_output is not None and max_per_output < 1:
         raise ValueError(f"offset_rulebook: max_per_output must be >= 1 or None, got {max_per_output}")
     offsets = _as_offsets(offsets)
+    if native.rulebook_native(in_coords, out_coords):
+        return _native_rulebook(in_coords, out_coords, spatial_shape, offsets, identity, max_per_output)
     plan = _offset_plan(offsets) if offsets else None
     if plan is None or plan.intervals is None or max_per_output is not None:
         return _shifted_key_rulebook(in_coords, out_coords, spatial_shape, offsets, identity, max_per_output)
@@ -591,6 +594,36 @@ def offset_rulebook(
     identity_offset = plan.centre if identity else None
     return RuleBook(
         s_idx.index_select(0, order), o_idx.index_select(0, order), counts, m_in, m_out, identity_offset
+    )
+
+
+def _native_rulebook(
+    in_coords: Tensor,
+    out_coords: Tensor,
+    spatial_shape: tuple[int, int],
+    offsets: Offsets,
+    identity: bool = False,
+    max_per_output: int | None = None,
+) -> RuleBook:
+    """:func:`offset_rulebook` by the native op (:mod:`radet.modules.native`): the same pairs, in the same
+    order (by offset, then output), and the same ``candidates``."""
+    plan = _offset_plan(offsets) if offsets else None
+    offset_tensor = (
+        _plan_tensors(offsets, in_coords.device)["offsets"]
+        if offsets
+        else torch.zeros(0, 2, dtype=torch.int64)
+    )
+    in_index, out_index, counts, candidates = torch.ops.radet.offset_rulebook(
+        in_coords, out_coords, spatial_shape[0], spatial_shape[1], offset_tensor, max_per_output or 0
+    )
+    return RuleBook(
+        in_index,
+        out_index,
+        tuple(counts.tolist()),
+        in_coords.shape[0],
+        out_coords.shape[0],
+        plan.centre if identity and plan is not None else None,
+        candidates if max_per_output is not None else None,
     )
 
 
@@ -696,6 +729,9 @@ def submanifold_rulebook(
     """
     if kernel_size % 2 != 1:
         raise ValueError(f"submanifold convolution needs an odd kernel_size, got {kernel_size}")
+    if native.rulebook_native(coords):  # every offset walked in C++ (no symmetry needed): the same pairs
+        offsets = kernel_offset_list(kernel_size, dilation)
+        return _native_rulebook(coords, coords, spatial_shape, offsets, identity=True)
     h, w = spatial_shape
     m, r, volume = coords.shape[0], kernel_size // 2, kernel_size * kernel_size
     centre, reach = volume // 2, r * dilation

@@ -1,12 +1,16 @@
-// Gather-GEMM-scatter over a rule book's pairs, one offset after another, in one call: the native form
-// of radet.modules.sparse_conv._PairsConv (float32 / float64, CPU, contiguous). Python stays the
-// reference: radet.modules.native builds this file with torch.utils.cpp_extension and
-// tests/modules/test_native.py holds it equal to the torch form and to F.conv2d.
+// radet's native CPU ops (radet.modules.native builds this file with torch.utils.cpp_extension; the torch
+// code they replace stays the reference, and tests/modules/test_native.py holds them equal to it and to
+// brute-force oracles):
+// - pairs_conv_forward / pairs_conv_backward: gather-GEMM-scatter over a rule book's pairs, one offset
+//   after another, in one call (radet.modules.sparse_conv._PairsConv; float32 / float64, CPU).
+// - offset_rulebook: the rule book of "output o reads input o + d_k" (radet.modules.rulebook), by a
+//   galloping walk through the sorted input keys per offset.
 //
 // Why: a small sparse layer (10^3 sites, 9 offsets, 32-64 channels) spends as much time in the
 // per-offset torch calls of the Python loop (index_select, mm, index_add_, slicing; ~5 us each) as
-// in its GEMMs. Here each offset costs one GEMM call (at::mm_out into buffers allocated once per
-// call, as spconv does) and two plain row loops.
+// in its GEMMs, and its rule book, built by vectorised searches, costs a third of the layer. Here each
+// offset costs one GEMM call (at::mm_out into buffers allocated once per call, as spconv does) and two
+// plain row loops.
 //
 // Rule book layout (radet.modules.rulebook.RuleBook): in_index / out_index [P] int64, pairs grouped
 // by offset, counts[k] pairs for offset k; `centre` is the identity offset (pairs (m, m) for every
@@ -168,6 +172,81 @@ std::tuple<at::Tensor, at::Tensor> pairs_conv_backward(const at::Tensor& grad_ou
           need_weight ? grad_weight : at::empty({0}, features.options())};
 }
 
+// First position p >= start with keys[p] >= target (n if none): a galloping search from `start`, for
+// targets that grow from call to call (the outputs in key order, one offset): O(log gap) each.
+int64_t gallop(const int64_t* keys, int64_t n, int64_t start, int64_t target) {
+  if (start >= n || keys[start] >= target) return start;
+  int64_t low = start, step = 1;  // keys[low] < target
+  while (low + step < n && keys[low + step] < target) {
+    low += step;
+    step *= 2;
+  }
+  const int64_t high = std::min(low + step, n);
+  return std::lower_bound(keys + low + 1, keys + high, target) - keys;
+}
+
+// The rule book of "output o reads input o + d_k" (radet.modules.rulebook.offset_rulebook): for each
+// offset in the given order, for each output in key order, the input at (b, i + di, j + dj) if it is
+// inside the grid and active. Pairs grouped by offset, in output order within one. With a cap
+// (max_per_output >= 1) an output keeps the inputs of its first max_per_output offsets that have one,
+// and `candidates` [M_out] counts them all; otherwise `candidates` is empty.
+// Returns (in_index [P], out_index [P], counts [K], candidates), int64 CPU tensors.
+std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> offset_rulebook(
+    const at::Tensor& in_coords_in, const at::Tensor& out_coords_in, int64_t height, int64_t width,
+    const at::Tensor& offsets_in, int64_t max_per_output) {
+  TORCH_CHECK(in_coords_in.device().is_cpu() && out_coords_in.device().is_cpu() && offsets_in.device().is_cpu(),
+              "radet offset_rulebook: CPU tensors only");
+  TORCH_CHECK(in_coords_in.dim() == 2 && in_coords_in.size(1) == 3 && out_coords_in.dim() == 2 &&
+                  out_coords_in.size(1) == 3,
+              "radet offset_rulebook: coords [M, 3] (batch, i, j)");
+  TORCH_CHECK(offsets_in.dim() == 2 && offsets_in.size(1) == 2, "radet offset_rulebook: offsets [K, 2]");
+  const auto in_coords = in_coords_in.to(at::kLong).contiguous();
+  const auto out_coords = out_coords_in.to(at::kLong).contiguous();
+  const auto offsets = offsets_in.to(at::kLong).contiguous();
+  const int64_t m_in = in_coords.size(0), m_out = out_coords.size(0), k_count = offsets.size(0);
+  const int64_t* ic = in_coords.data_ptr<int64_t>();
+  const int64_t* oc = out_coords.data_ptr<int64_t>();
+  const int64_t* off = offsets.data_ptr<int64_t>();
+  std::vector<int64_t> in_keys(m_in);
+  for (int64_t s = 0; s < m_in; ++s) in_keys[s] = (ic[3 * s] * height + ic[3 * s + 1]) * width + ic[3 * s + 2];
+  for (int64_t s = 1; s < m_in; ++s)
+    TORCH_CHECK(in_keys[s - 1] < in_keys[s], "radet offset_rulebook: input coords not sorted by key at row ", s);
+  std::vector<int64_t> out_keys(m_out);
+  for (int64_t o = 0; o < m_out; ++o) out_keys[o] = (oc[3 * o] * height + oc[3 * o + 1]) * width + oc[3 * o + 2];
+  for (int64_t o = 1; o < m_out; ++o)
+    TORCH_CHECK(out_keys[o - 1] < out_keys[o], "radet offset_rulebook: output coords not sorted by key at row ", o);
+  const bool capped = max_per_output >= 1;
+  std::vector<int64_t> seen(capped ? m_out : 0, 0);
+  std::vector<int64_t> ins, outs;
+  ins.reserve(static_cast<size_t>(m_out) * 4);
+  outs.reserve(static_cast<size_t>(m_out) * 4);
+  auto counts = at::zeros({k_count}, at::kLong);
+  int64_t* count_ptr = counts.data_ptr<int64_t>();
+  for (int64_t k = 0; k < k_count; ++k) {
+    const int64_t di = off[2 * k], dj = off[2 * k + 1], shift = di * width + dj;
+    int64_t p = 0;  // input position; the targets grow with o
+    const size_t before = ins.size();
+    for (int64_t o = 0; o < m_out; ++o) {
+      const int64_t qi = oc[3 * o + 1] + di, qj = oc[3 * o + 2] + dj;
+      if (qi < 0 || qi >= height || qj < 0 || qj >= width) continue;
+      const int64_t target = out_keys[o] + shift;
+      p = gallop(in_keys.data(), m_in, p, target);
+      if (p == m_in) break;
+      if (in_keys[p] != target) continue;
+      if (capped && ++seen[o] > max_per_output) continue;
+      ins.push_back(p);
+      outs.push_back(o);
+    }
+    count_ptr[k] = static_cast<int64_t>(ins.size() - before);
+  }
+  auto as_tensor = [](const std::vector<int64_t>& values) {
+    auto t = at::empty({static_cast<int64_t>(values.size())}, at::kLong);
+    if (!values.empty()) std::memcpy(t.data_ptr<int64_t>(), values.data(), sizeof(int64_t) * values.size());
+    return t;
+  };
+  return {as_tensor(ins), as_tensor(outs), counts, capped ? as_tensor(seen) : at::empty({0}, at::kLong)};
+}
+
 }  // namespace
 
 TORCH_LIBRARY(radet, m) {
@@ -177,9 +256,13 @@ TORCH_LIBRARY(radet, m) {
   m.def(
       "pairs_conv_backward(Tensor grad_out, Tensor features, Tensor weight, Tensor in_index, Tensor out_index, "
       "int[] counts, int centre, bool need_features, bool need_weight) -> (Tensor, Tensor)");
+  m.def(
+      "offset_rulebook(Tensor in_coords, Tensor out_coords, int height, int width, Tensor offsets, "
+      "int max_per_output) -> (Tensor, Tensor, Tensor, Tensor)");
 }
 
 TORCH_LIBRARY_IMPL(radet, CPU, m) {
   m.impl("pairs_conv_forward", &pairs_conv_forward);
   m.impl("pairs_conv_backward", &pairs_conv_backward);
+  m.impl("offset_rulebook", &offset_rulebook);
 }
