@@ -155,7 +155,8 @@ def conv_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -
     CPU, when it builds: radet.modules.native) and in their torch form --, and through graph mode
     (neighbour tables built without host reads: radet.modules.graph_mode)."""
     monkeypatch.setattr(sparse_conv, "_TABLE_DENSITY", 0.0 if request.param == "table" else 2.0)
-    with graph_mode(request.param == "graph"), use_native(False if request.param == "pairs-torch" else None):
+    torch_form = request.param in ("table", "pairs-torch")  # with the native pairs, "auto" takes no table
+    with graph_mode(request.param == "graph"), use_native(False if torch_form else None):
         yield request.param
 
 

@@ -143,7 +143,7 @@ def bench_batch(
         f"\n== batch {batch_size}: {coords.shape[0]} active sites "
         f"({coords.shape[0] / (batch_size * h * w):.1%} of {batch_size} x {h} x {w}); "
         f"3x3 rule book: {rb.num_pairs} pairs, fill {fill:.2f}, auto -> "
-        f"{'table' if fill >= sparse_conv._TABLE_DENSITY else 'pairs'}"
+        f"{sparse_conv.auto_algorithm(feats, conv.gemm_weight(), rb)}"
     )
     r, wu = args.repeats, args.warmup
 

@@ -67,7 +67,8 @@ def rulebook_conv(
         algorithm: "table" (gather the [M_out, K] neighbour table, shadow rows included, then one
             [M_out, K*C_in] x [K*C_in, C_out] GEMM), "pairs" (per offset: gather its pairs, GEMM,
             ``index_add_`` into the outputs; its backward saves only the features and the weight,
-            and gathers again: :class:`_PairsConv`), or "auto" (by the rule book's fill ratio). A
+            and gathers again: :class:`_PairsConv`), or "auto" (the pairs when their native form runs,
+            :mod:`radet.modules.native`; else by the rule book's fill ratio). A
             :class:`~radet.modules.rulebook.TableRuleBook` (graph mode) always takes "table".
 
     Returns:
@@ -78,8 +79,7 @@ def rulebook_conv(
     if isinstance(rulebook, TableRuleBook):
         algorithm = "table"
     elif algorithm == "auto":
-        dense = m_out and rulebook.num_pairs >= _TABLE_DENSITY * m_out * k
-        algorithm = "table" if dense and k <= _TABLE_MAX_VOLUME else "pairs"
+        algorithm = auto_algorithm(features, weight, rulebook)
     elif algorithm not in ("table", "pairs"):
         raise ValueError(f"rulebook_conv: unknown algorithm {algorithm!r}")
     if algorithm == "table":
@@ -91,6 +91,19 @@ def rulebook_conv(
     else:
         out = _PairsConv.apply(features, weight, rulebook, bias)
     return out
+
+
+def auto_algorithm(features: Tensor, weight: Tensor, rulebook: RuleBook) -> str:
+    """What :func:`rulebook_conv`'s "auto" runs: "pairs" when their native form takes the operands
+    (:mod:`radet.modules.native`), else "table" for a small kernel whose (output, offset) slots are
+    filled above ``_TABLE_DENSITY``, else "pairs"."""
+    if native.pairs_conv_native(features, weight):
+        # The native pairs beat the table at every fill measured (CPU, one thread, 64 -> 64 and 128 -> 128
+        # on voxel-padded structures, fill 0.8: forward 1.2-1.4x, forward + backward 1.2-1.6x faster).
+        return "pairs"
+    k, m_out = weight.shape[0], rulebook.num_outputs
+    dense = m_out and rulebook.num_pairs >= _TABLE_DENSITY * m_out * k
+    return "table" if dense and k <= _TABLE_MAX_VOLUME else "pairs"
 
 
 class _PairsConv(torch.autograd.Function):
