@@ -294,3 +294,13 @@ def test_native_rulebook_refuses_unsorted_coordinates() -> None:
     shuffled = grid.coords.flip(0)
     with native.use_native(True), pytest.raises(RuntimeError, match="not sorted by key"):
         offset_rulebook(shuffled, grid.coords, grid.spatial_shape, kernel_offset_list(3))
+
+
+@needs_native
+def test_native_pairs_conv_refuses_indices_outside_the_features() -> None:
+    gen = torch.Generator().manual_seed(4)
+    rulebook = hand_rulebook(gen, 5, 5, [5, 3], centre=0)
+    bad = RuleBook(rulebook.in_index + 3, rulebook.out_index, rulebook.counts, 5, 5, 0)  # rows 5..7 of 5
+    features, weight = torch.randn(5, 2, dtype=F64), torch.randn(2, 2, 3, dtype=F64)
+    with native.use_native(True), pytest.raises(RuntimeError, match=r"input index outside \[0, 5\)"):
+        rulebook_conv(features, weight, bad, algorithm="pairs")

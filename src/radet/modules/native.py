@@ -59,6 +59,8 @@ def build(verbose: bool = False) -> None:
 
     folder = build_folder()
     folder.mkdir(parents=True, exist_ok=True)
+    if not (folder / f"{_NAME}.so").is_file():
+        log.info("compiling radet's native ops into %s (once per torch version and source, ~30 s)", folder)
     load(
         name=_NAME,
         sources=[str(path) for path in SOURCES],

@@ -30,7 +30,7 @@ namespace {
 constexpr int64_t kGrainRows = 256;
 
 void check_inputs(const at::Tensor& features, const at::Tensor& weight, const at::Tensor& in_index,
-                  const at::Tensor& out_index, at::IntArrayRef counts) {
+                  const at::Tensor& out_index, at::IntArrayRef counts, int64_t centre) {
   TORCH_CHECK(features.device().is_cpu() && weight.device().is_cpu(), "radet pairs_conv: CPU tensors only");
   TORCH_CHECK(features.dim() == 2 && weight.dim() == 3, "radet pairs_conv: features [M, C_in], weight [K, C_in, C_out]");
   TORCH_CHECK(features.size(1) == weight.size(1), "radet pairs_conv: features have ", features.size(1),
@@ -40,10 +40,20 @@ void check_inputs(const at::Tensor& features, const at::Tensor& weight, const at
   TORCH_CHECK(features.scalar_type() == weight.scalar_type(), "radet pairs_conv: features and weight dtypes differ");
   TORCH_CHECK(in_index.scalar_type() == at::kLong && out_index.scalar_type() == at::kLong,
               "radet pairs_conv: int64 indices");
+  TORCH_CHECK(centre >= -1 && centre < weight.size(0), "radet pairs_conv: centre offset ", centre, " of ",
+              weight.size(0));
   int64_t total = 0;
   for (int64_t n : counts) total += n;
   TORCH_CHECK(in_index.numel() == total && out_index.numel() == total, "radet pairs_conv: ", total,
               " pairs counted, ", in_index.numel(), " / ", out_index.numel(), " indices given");
+}
+
+// Every index inside [0, size): the loops below read and write rows by these indices unchecked.
+void check_range(const at::Tensor& index, int64_t size, const char* what) {
+  if (index.numel() == 0) return;
+  const auto [low, high] = at::aminmax(index);
+  TORCH_CHECK(low.item<int64_t>() >= 0 && high.item<int64_t>() < size, "radet pairs_conv: ", what,
+              " index outside [0, ", size, "): ", low.item<int64_t>(), " .. ", high.item<int64_t>());
 }
 
 int64_t largest_count(at::IntArrayRef counts, int64_t centre) {
@@ -77,12 +87,14 @@ at::Tensor pairs_conv_forward(const at::Tensor& features_in, const at::Tensor& w
                               const at::Tensor& in_index_in, const at::Tensor& out_index_in,
                               at::IntArrayRef counts, int64_t num_outputs, int64_t centre,
                               const c10::optional<at::Tensor>& bias) {
-  check_inputs(features_in, weight_in, in_index_in, out_index_in, counts);
+  check_inputs(features_in, weight_in, in_index_in, out_index_in, counts, centre);
   const auto features = features_in.contiguous();
   const auto weight = weight_in.contiguous();
   const auto in_index = in_index_in.contiguous();
   const auto out_index = out_index_in.contiguous();
   const int64_t c_in = weight.size(1), c_out = weight.size(2);
+  check_range(in_index, features.size(0), "input");
+  check_range(out_index, num_outputs, "output");
   at::Tensor out;
   if (centre >= 0) {
     TORCH_CHECK(features.size(0) == num_outputs, "radet pairs_conv: an identity offset needs M_in == M_out");
@@ -119,13 +131,16 @@ std::tuple<at::Tensor, at::Tensor> pairs_conv_backward(const at::Tensor& grad_ou
                                                        const at::Tensor& weight_in, const at::Tensor& in_index_in,
                                                        const at::Tensor& out_index_in, at::IntArrayRef counts,
                                                        int64_t centre, bool need_features, bool need_weight) {
-  check_inputs(features_in, weight_in, in_index_in, out_index_in, counts);
+  check_inputs(features_in, weight_in, in_index_in, out_index_in, counts, centre);
   const auto grad_out = grad_out_in.contiguous();
   const auto features = features_in.contiguous();
   const auto weight = weight_in.contiguous();
   const auto in_index = in_index_in.contiguous();
   const auto out_index = out_index_in.contiguous();
   const int64_t c_in = weight.size(1), c_out = weight.size(2);
+  TORCH_CHECK(grad_out.dim() == 2 && grad_out.size(1) == c_out, "radet pairs_conv: grad_out [M_out, ", c_out, "]");
+  check_range(in_index, features.size(0), "input");
+  check_range(out_index, grad_out.size(0), "output");
   at::Tensor grad_features, grad_weight;
   if (need_features)
     grad_features = centre >= 0 ? at::mm(grad_out, weight[centre].t()) : at::zeros_like(features);
