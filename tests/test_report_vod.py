@@ -159,3 +159,20 @@ def test_the_published_file_is_the_sources_tables() -> None:
         assert published["methods"][key] and published["cites"][key] and published["sources"][key]
     assert find_variant("spp_dense").label == published["methods"]["spp_dense"]  # beside radet's row
     assert "real data" in published["title"] and published["split"].startswith("val")
+
+
+#: Job records kept in the repository (docs/results/runs/README.md) and the table made from each.
+KEPT_RECORDS = [("docs/results/runs/vod_synthetic", "docs/results/embedded_vod.md")]
+
+
+@pytest.mark.parametrize(("records", "table"), KEPT_RECORDS)
+def test_a_published_table_is_what_its_kept_job_records_give(
+    records: str, table: str, capsys, markdown_table
+) -> None:
+    """The table in docs/results is the report of the job records beside it (regenerate it with the command
+    in docs/results/runs/README.md after changing either)."""
+    root = Path(__file__).resolve().parents[1]
+    assert main([str(root / records), "--table", "vod"]) == 0
+    printed = markdown_table(capsys.readouterr().out)
+    committed = markdown_table((root / table).read_text())
+    assert printed == committed

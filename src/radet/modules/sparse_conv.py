@@ -117,7 +117,9 @@ class _PairsConv(torch.autograd.Function):
     the sums over offsets accumulate in at least float32, and the output has the product's dtype.
     The bias enters the centre offset's GEMM (``addmm``: no extra pass over the outputs). In float32
     without autocast, each offset's gather and product go into two buffers allocated once per call
-    (``out=``), as spconv does, instead of two fresh tensors per offset. No double backward.
+    (``out=``), as spconv does, instead of two fresh tensors per offset. On the CPU in float32 / float64
+    without autocast, forward and backward each run as one C++ call of the same loop
+    (:mod:`radet.modules.native`; ``RADET_NATIVE=0`` keeps this torch loop). No double backward.
     """
 
     @staticmethod
