@@ -1,0 +1,4 @@
+- seed=0
+- model=skpp_dpvcn
+- experiment=vod
+- data=vod_synthetic

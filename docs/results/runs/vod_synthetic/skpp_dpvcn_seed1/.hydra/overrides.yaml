@@ -1,0 +1,4 @@
+- seed=1
+- model=skpp_dpvcn
+- experiment=vod
+- data=vod_synthetic

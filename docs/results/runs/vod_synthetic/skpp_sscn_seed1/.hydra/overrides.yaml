@@ -1,0 +1,4 @@
+- seed=1
+- model=skpp_sscn
+- experiment=vod
+- data=vod_synthetic

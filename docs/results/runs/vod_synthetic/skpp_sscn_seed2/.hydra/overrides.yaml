@@ -1,0 +1,4 @@
+- seed=2
+- model=skpp_sscn
+- experiment=vod
+- data=vod_synthetic

@@ -1,0 +1,4 @@
+- seed=2
+- model=spp_dpvcn
+- experiment=vod
+- data=vod_synthetic

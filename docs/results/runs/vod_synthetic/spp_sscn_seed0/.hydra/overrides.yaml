@@ -1,0 +1,4 @@
+- seed=0
+- model=spp_sscn
+- experiment=vod
+- data=vod_synthetic
