@@ -8,6 +8,8 @@ KPConv layers here are checked native against torch.
 
 from __future__ import annotations
 
+import warnings
+
 import pytest
 import torch
 from torch import nn
@@ -201,7 +203,10 @@ def test_selection_by_context_environment_and_pinned_module(monkeypatch: pytest.
 
 
 def test_a_failed_build_warns_once_and_the_torch_form_runs(monkeypatch: pytest.MonkeyPatch) -> None:
+    builds = []
+
     def fail(verbose: bool = False) -> None:
+        builds.append(verbose)
         raise RuntimeError("Error building extension 'radet_native'\nc++: not found")
 
     monkeypatch.setattr(native, "_state", {"loaded": None, "error": None, "enabled": None})
@@ -211,7 +216,10 @@ def test_a_failed_build_warns_once_and_the_torch_form_runs(monkeypatch: pytest.M
         RuntimeWarning, match="native ops unavailable .*Error building extension 'radet_native'"
     ):
         assert not native.enabled()
-    assert not native.enabled()  # no second warning, no second build (pytest.warns above caught the only one)
+    with warnings.catch_warnings(record=True) as later:
+        warnings.simplefilter("always")
+        assert not native.enabled()
+    assert later == [] and len(builds) == 1  # no second warning, no second build
     gen = torch.Generator().manual_seed(0)
     rulebook = hand_rulebook(gen, 4, 4, [4, 3], centre=0)
     features, weight = (
