@@ -22,6 +22,7 @@ import time
 import torch
 from hydra.utils import instantiate
 
+from radet.bench._timing import stand_in_training_step
 from radet.cli import compose
 from radet.data.collate import collate_samples
 from radet.modules import native
@@ -30,14 +31,7 @@ FORMS = {"native": True, "torch": False}
 
 
 def step(net: torch.nn.Module, batch, batch_size: int) -> None:  # noqa: ANN001 - a collated Batch
-    outputs = net(batch.points, batch.batch_index, batch_size)
-    loss = sum(
-        value.float().sum()
-        for output in outputs.values()
-        for value in vars(output).values()
-        if torch.is_tensor(value) and value.is_floating_point() and value.requires_grad
-    )
-    loss.backward()
+    stand_in_training_step(net, batch.points, batch.batch_index, batch_size)
 
 
 def main() -> None:

@@ -21,6 +21,7 @@ import time
 import torch
 from hydra.utils import instantiate
 
+from radet.bench._timing import stand_in_training_step
 from radet.cli import compose
 from radet.data.collate import collate_samples
 
@@ -64,14 +65,7 @@ def main() -> None:
         for key, (net, batches) in setups.items():
             start = time.perf_counter()
             for batch in batches:
-                outputs = net(batch.points, batch.batch_index, 4)
-                loss = sum(
-                    value.float().sum()
-                    for output in outputs.values()
-                    for value in vars(output).values()
-                    if torch.is_tensor(value) and value.is_floating_point() and value.requires_grad
-                )
-                loss.backward()
+                stand_in_training_step(net, batch.points, batch.batch_index, 4)
             seconds[key].append((time.perf_counter() - start) / len(batches))
     for (model, cell), values in seconds.items():
         print(f"{model} at {cell} m: {statistics.median(values):.3f} s per batch of 4 (fwd + bwd)")

@@ -209,7 +209,7 @@ def test_a_failed_build_warns_once_and_the_torch_form_runs(monkeypatch: pytest.M
         builds.append(verbose)
         raise RuntimeError("Error building extension 'radet_native'\nc++: not found")
 
-    monkeypatch.setattr(native, "_state", {"loaded": None, "error": None, "enabled": None})
+    monkeypatch.setattr(native, "_state", {"loaded": None, "enabled": None})
     monkeypatch.setattr(native, "build", fail)
     monkeypatch.setenv("RADET_NATIVE", "1")
     with pytest.warns(

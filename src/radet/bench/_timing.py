@@ -153,6 +153,22 @@ def time_interleaved(
             stats.peak_mib = peak_frame_memory_mib(model, frames, device, memory_frames)
 
 
+def stand_in_training_step(
+    model: nn.Module, points: torch.Tensor, batch_index: torch.Tensor, batch_size: int
+) -> None:
+    """Forward and backward of ``model`` on one batch with a stand-in loss, the sum of every head output
+    that requires grad: the backward pass runs through every layer as a training step's does (for timing
+    steps without targets; scripts/vod_cell_cost.py, scripts/native_step_cost.py)."""
+    outputs = model(points, batch_index, batch_size)
+    loss = sum(
+        value.float().sum()
+        for output in outputs.values()
+        for value in vars(output).values()
+        if torch.is_tensor(value) and value.is_floating_point() and value.requires_grad
+    )
+    loss.backward()
+
+
 def peak_frame_memory_mib(
     model: nn.Module, frames: Sequence[Frame], device: torch.device, count: int
 ) -> float:

@@ -41,7 +41,7 @@ log = logging.getLogger(__name__)
 SOURCES = (Path(__file__).parent / "csrc" / "sparse_ops.cpp",)
 _NAME = "radet_native"
 
-_state: dict[str, object] = {"loaded": None, "error": None, "enabled": None}
+_state: dict[str, object] = {"loaded": None, "enabled": None}
 
 
 def _env_enabled() -> bool:
@@ -90,9 +90,10 @@ def available() -> bool:
         try:
             build()
         except Exception as error:  # noqa: BLE001 -- any build failure means: the torch form
-            _state["loaded"], _state["error"] = False, f"{type(error).__name__}: {error}".splitlines()[0]
+            _state["loaded"] = False
+            reason = f"{type(error).__name__}: {error}".splitlines()[0]
             warnings.warn(
-                f"radet native ops unavailable ({_state['error']}); the torch form runs "
+                f"radet native ops unavailable ({reason}); the torch form runs "
                 "(RADET_NATIVE=0 selects it without trying the build)",
                 RuntimeWarning,
                 stacklevel=2,
@@ -145,8 +146,8 @@ def pin_form(module: nn.Module, enabled: bool) -> list[RemovableHandle]:
 
 
 def rulebook_native(*coords: torch.Tensor) -> bool:
-    """Whether the native rule book is built for these coordinates: CPU, not while tracing (an export
-    takes the torch code), and the native form selected."""
+    """Whether a native op takes these tensors (the rule books' coordinates, the pairs convolution's
+    operands): CPU, not while tracing (an export takes the torch code), and the native form selected."""
     return all(c.device.type == "cpu" for c in coords) and not tracing() and enabled()
 
 
@@ -154,13 +155,10 @@ def pairs_conv_native(features: torch.Tensor, weight: torch.Tensor) -> bool:
     """Whether the native pairs convolution takes these operands: CPU, float32 / float64, one dtype, no
     autocast, not while tracing, and the native form selected."""
     return (
-        not tracing()
-        and features.device.type == "cpu"
-        and weight.device.type == "cpu"
-        and features.dtype in (torch.float32, torch.float64)
+        features.dtype in (torch.float32, torch.float64)
         and weight.dtype == features.dtype
         and not torch.is_autocast_enabled()
-        and enabled()
+        and rulebook_native(features, weight)
     )
 
 
