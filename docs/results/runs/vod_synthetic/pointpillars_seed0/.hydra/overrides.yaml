@@ -1,0 +1,4 @@
+- seed=0
+- model=pointpillars
+- experiment=vod
+- data=vod_synthetic

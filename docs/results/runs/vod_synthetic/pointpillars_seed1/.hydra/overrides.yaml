@@ -1,0 +1,4 @@
+- seed=1
+- model=pointpillars
+- experiment=vod
+- data=vod_synthetic

@@ -1,0 +1,4 @@
+- seed=2
+- model=pointpillars
+- experiment=vod
+- data=vod_synthetic
