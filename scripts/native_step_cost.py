@@ -30,10 +30,6 @@ from radet.modules import native
 FORMS = {"native": True, "torch": False}
 
 
-def step(net: torch.nn.Module, batch, batch_size: int) -> None:  # noqa: ANN001 - a collated Batch
-    stand_in_training_step(net, batch.points, batch.batch_index, batch_size)
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--models", nargs="+", default=["spp_sscn", "skpp_dpvcn"])
@@ -63,14 +59,14 @@ def main() -> None:
     for net in nets.values():  # warm-up: one untimed step of each (model, form)
         for enabled in FORMS.values():
             with native.use_native(enabled):
-                step(net, batches[0], args.batch_size)
+                stand_in_training_step(net, batches[0].points, batches[0].batch_index, args.batch_size)
     for _ in range(args.repeats):
         for model, net in nets.items():
             for form, enabled in FORMS.items():
                 with native.use_native(enabled):
                     start = time.perf_counter()
                     for batch in batches:
-                        step(net, batch, args.batch_size)
+                        stand_in_training_step(net, batch.points, batch.batch_index, args.batch_size)
                     seconds[model, form].append((time.perf_counter() - start) / len(batches))
     for (model, form), values in seconds.items():
         print(
