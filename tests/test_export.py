@@ -26,6 +26,7 @@ from radet.data.frames import FrameSettings
 from radet.data.nuscenes.dataset import NuScenesRadarDataset
 from radet.errors import ConfigError
 from radet.export import compare_outputs, eager_outputs, export_detector
+from radet.modules import native
 
 CHILD = r"""
 import json, sys
@@ -36,15 +37,23 @@ except ImportError:
     pass
 else:
     raise SystemExit("radet is importable")
+import os, zipfile
 import torch
 artifact, frames_path, out_path = sys.argv[1:]
+with zipfile.ZipFile(artifact) as archive:  # the description first: it names the op library, if any
+    meta = json.loads(archive.read(next(n for n in archive.namelist() if n.endswith("/extra/radet.json"))))
+libraries = []
+if "op_library" in meta:
+    torch.ops.load_library(os.path.join(os.path.dirname(artifact), meta["op_library"]["file"]))
+    libraries.append(meta["op_library"]["file"])
 extra = {"radet.json": ""}
 module = torch.export.load(artifact, extra_files=extra).module()
 frames = torch.load(frames_path)
 with torch.no_grad():
     outputs = [list(module(frame)) for frame in frames]
 loaded = sorted(name for name in sys.modules if name.startswith("radet") and sys.modules[name] is not None)
-torch.save({"meta": json.loads(extra["radet.json"]), "outputs": outputs, "radet_modules": loaded}, out_path)
+torch.save({"meta": json.loads(extra["radet.json"]), "outputs": outputs, "radet_modules": loaded,
+            "libraries": libraries}, out_path)
 """
 
 
@@ -56,7 +65,8 @@ def run_without_radet(artifact: Path, frames: list[np.ndarray], work: Path) -> d
         [sys.executable, str(script), str(artifact), str(work / "frames.pt"), str(work / "out.pt")],
         check=True,
         cwd=work,
-        env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": "1"},
+        # the parent's thread count: a GEMM's sums (and so near-tied scores) depend on it
+        env={"PATH": "/usr/bin:/bin", "OMP_NUM_THREADS": str(torch.get_num_threads())},
     )
     return torch.load(work / "out.pt")
 
@@ -67,20 +77,33 @@ def val_frames(root: Path, count: int = 2) -> list[np.ndarray]:
 
 
 # SKPP-DPVCN's export and run take ~100 s of the fast suite's budget (the slowest test, 2026-12-22): it runs
-# in `make test-all`; the dense variant keeps the same checks in `make test`.
-@pytest.mark.parametrize("variant", [pytest.param("skpp_dpvcn", marks=pytest.mark.slow), "pointpillars"])
+# in `make test-all`; SPP-SSCN keeps the sparse ops' checks in `make test`, PointPillars the torch-only
+# artifact.
+@pytest.mark.parametrize(
+    ("variant", "native_ops"),
+    [pytest.param("skpp_dpvcn", None, marks=pytest.mark.slow), ("spp_sscn", None), ("pointpillars", False)],
+)
 def test_an_artifact_runs_without_radet_and_equals_eager(
-    variant: str, synthetic_root: Path, tmp_path: Path
+    variant: str, native_ops: bool | None, synthetic_root: Path, tmp_path: Path
 ) -> None:
     detector = random_detector(variant)  # paper config, heat-maps spread: NMS has boxes to keep and drop
     net = detector.net
-    report = export_detector(detector, tmp_path / f"{variant}.pt2", check=False)  # this test checks it
+    # this test checks it
+    report = export_detector(detector, tmp_path / f"{variant}.pt2", check=False, native_ops=native_ops)
     assert Path(report["artifact"]).is_file() and not list(tmp_path.glob("*partial*"))
+    library = tmp_path / f"{variant}.radet_ops.so"
+    with_ops = native_ops is not False and native.available()
+    assert library.is_file() == with_ops and (report["op_library"] is not None) == with_ops
+    if with_ops:  # the sparse ops and NMS as nodes of the graph, not re-expressed in torch
+        assert {"radet::nms_rotated", "radet::pairs_conv_forward", "radet::offset_rulebook"} <= set(
+            report["native_ops"]
+        )
     real = val_frames(synthetic_root)
     frames = [*real, np.zeros((0, 4), np.float32), real[0][:1]]
     child = run_without_radet(tmp_path / f"{variant}.pt2", frames, tmp_path)
     assert child["radet_modules"] == []
     meta = child["meta"]
+    assert ("op_library" in meta) == with_ops and child["libraries"] == ([library.name] if with_ops else [])
     assert meta["point_features"] == list(net.renderer.point_features)
     assert meta["class_names"] == list(net.head.class_names) and meta["variant"] == net.name
     names = meta["output_names"]

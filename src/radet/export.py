@@ -6,13 +6,19 @@ Config: ``conf/export.yaml``. Writes ``<variant>.pt2`` into the run folder
 (one frame of ``[N, F]`` float32 points in, with N dynamic from 0 to ``max_points``; its detections after
 NMS and the raw head outputs out), traced in graph mode (:mod:`radet.modules.graph_mode`). The artifact
 carries its own description as the extra file ``radet.json`` (point columns, class names, output names,
-the grid, how frames were built in training). Only torch is needed to run it::
+the grid, how frames were built in training). radet's sparse ops and NMS are nodes of the graph
+(``torch.ops.radet.*``, :mod:`radet.modules.native`): the artifact runs with torch and radet's small op
+library, copied beside it as ``<stem>.radet_ops.so`` and named in the description (``native_ops=false``
+traces the torch forms instead: torch alone runs that artifact, slower; docs/export.md)::
 
-    import json, torch
-    extra = {"radet.json": ""}
-    program = torch.export.load("skpp_dpvcn.pt2", extra_files=extra)
-    meta = json.loads(extra["radet.json"])            # meta["point_features"], meta["class_names"], ...
-    boxes, scores, labels, *raw = program.module()(points)   # points: float32 [N, len(point_features)]
+    import json, zipfile, torch
+    with zipfile.ZipFile("skpp_dpvcn.pt2") as archive:   # the description, before the program
+        name = next(n for n in archive.namelist() if n.endswith("/extra/radet.json"))
+        meta = json.loads(archive.read(name))
+    if "op_library" in meta:
+        torch.ops.load_library(meta["op_library"]["file"])  # beside the artifact
+    module = torch.export.load("skpp_dpvcn.pt2").module()
+    boxes, scores, labels, *raw = module(points)   # points: float32 [N, len(meta["point_features"])]
 
 Before the file is kept, the artifact is loaded back and run on probe frames (``check=true``): its raw head
 outputs must equal the eager detector's (:func:`compare_outputs`) and its detections must be the same
@@ -23,10 +29,13 @@ AOTInductor package compiles but fails at run time after ``unique``; ONNX has no
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 import os
+import shutil
 import time
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -40,6 +49,7 @@ import radet
 from radet.cli import check_command_line, run_entry, write_metrics
 from radet.errors import ConfigError
 from radet.inference import Detector
+from radet.modules import native
 from radet.modules.exportable import DETECTION_OUTPUTS, ExportableDetector, flat_outputs
 from radet.paths import config_dir
 
@@ -52,14 +62,17 @@ __all__ = [
     "export",
     "export_detector",
     "load_artifact",
+    "load_op_library",
+    "native_ops_in",
     "probe_frames",
+    "read_meta",
     "unexplained_detections",
 ]
 
 #: Artifact formats ``format=`` takes (docs/export.md: what blocks AOTInductor and ONNX).
 ARTIFACT_FORMATS = ("pt2",)
 #: Format version of the ``radet.json`` description an artifact carries.
-META_VERSION = 1
+META_VERSION = 2  # 2: ``op_library`` (the native ops' library the artifact needs, or absent)
 #: Tolerance of the parity check: |artifact - eager| <= RTOL * (|eager| + max |eager| of the output).
 RTOL = 1e-5
 
@@ -197,9 +210,46 @@ def _meta(detector: Detector, module: ExportableDetector, max_points: int, fmt: 
     }  # fmt: skip
 
 
+def read_meta(path: str | os.PathLike) -> dict[str, Any]:
+    """An artifact's ``radet.json`` description, read from the archive without loading the program (which
+    needs the op library first, when the description names one)."""
+    with zipfile.ZipFile(path) as archive:
+        names = [n for n in archive.namelist() if n.endswith("/extra/radet.json")]
+        if not names:
+            raise ConfigError(f"{path}: not a radet artifact (no extra/radet.json in the archive)")
+        return json.loads(archive.read(names[0]))
+
+
+def load_op_library(path: str | os.PathLike, meta: dict[str, Any]) -> None:
+    """Loads the op library an artifact's description names (the file beside it), unless its ops are
+    already registered in this process (radet's own build, or a library loaded before)."""
+    library = meta.get("op_library")
+    if not library:
+        return
+    if all(hasattr(torch.ops.radet, op.split("::")[-1]) for op in library["ops"]):
+        return
+    file = Path(path).parent / library["file"]
+    if not file.is_file():
+        raise ConfigError(f"{path}: its op library {library['file']} is not beside it ({file} is missing)")
+    torch.ops.load_library(str(file))
+
+
 def load_artifact(path: str | os.PathLike) -> torch.nn.Module:
-    """The module of a ``.pt2`` artifact, as a user without radet loads it (``torch.export.load``)."""
+    """The module of a ``.pt2`` artifact, as a user without radet loads it: the op library its description
+    names (:func:`load_op_library`), then ``torch.export.load(path).module()``."""
+    load_op_library(path, read_meta(path))
     return torch.export.load(path).module()
+
+
+def native_ops_in(program: torch.export.ExportedProgram) -> list[str]:
+    """The radet ops (``radet::<name>``) the program's graph calls, sorted."""
+    found = set()
+    for module in program.graph_module.modules():
+        for node in getattr(module, "graph", torch.fx.Graph()).nodes:
+            target = node.target
+            if isinstance(target, torch._ops.OpOverload) and target.namespace == "radet":
+                found.add(f"radet::{target._opname}")
+    return sorted(found)
 
 
 def export_detector(
@@ -208,9 +258,16 @@ def export_detector(
     fmt: str = "pt2",
     max_points: int = 100_000,
     check: bool = True,
+    native_ops: bool | None = None,
 ) -> dict[str, Any]:
     """Write ``detector`` as an artifact at ``path`` (see the module docstring); returns what ``export.json``
     records: the file, its size, the trace time, the check's frames and problems.
+
+    Args:
+        native_ops: trace radet's native ops as nodes of the graph (True; the artifact then needs the op
+            library, copied beside it as ``<stem>.radet_ops.so`` and named in its description), the torch
+            forms only (False: torch alone runs it, slower), or the process's choice (None: the native ops
+            when they are built and ``RADET_NATIVE`` allows, :mod:`radet.modules.native`).
 
     Raises:
         ConfigError: an unknown format, a ``max_points`` < 1, or a model whose settings graph mode does
@@ -221,6 +278,10 @@ def export_detector(
         raise ConfigError(f"format={fmt} is not one of {list(ARTIFACT_FORMATS)}")
     if max_points < 1:
         raise ConfigError(f"max_points={max_points} must be >= 1")
+    if native_ops and not native.available():
+        raise ConfigError(
+            "native_ops=true: radet's native ops are not built here (python -m radet.modules.native)"
+        )
     if detector.device.type != "cpu":
         log.info("exporting on %s: the program's constants and ops are for that device", detector.device)
     path = Path(path)
@@ -231,37 +292,69 @@ def export_detector(
     points = torch.export.Dim("points", min=0, max=max_points)
     started = time.perf_counter()
     try:
-        with torch.no_grad():
+        with torch.no_grad(), native.use_native(native_ops):
             program = torch.export.export(module, example, dynamic_shapes=({0: points},), strict=False)
     except ValueError as error:  # a setting graph mode refuses (named by the layer)
         raise ConfigError(f"cannot export {detector.name}: {error}") from error
     trace_seconds = time.perf_counter() - started
     meta = _meta(detector, module, max_points, fmt)
+    ops = native_ops_in(program)
     partial = path.with_name(f"{path.stem}.partial{path.suffix or '.pt2'}")  # torch wants a .pt2 name
+    library = path.with_name(f"{path.stem}.radet_ops.so")
+    partial_library = path.with_name(f"{path.stem}.partial.radet_ops.so")
+    if ops:
+        shutil.copyfile(native.library_path(), partial_library)
+        meta["op_library"] = {
+            "file": library.name,
+            "ops": ops,
+            "sha256": hashlib.sha256(partial_library.read_bytes()).hexdigest(),
+            "torch_version": torch.__version__,
+        }
     torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
     save_seconds = time.perf_counter() - started - trace_seconds
-    report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": save_seconds, "checked_frames": []}
+    report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": save_seconds, "checked_frames": [],
+                              "native_ops": ops}  # fmt: skip
     if check:
-        loaded = load_artifact(partial)
         problems = []
-        for frame in probe_frames(detector):
-            eager = eager_outputs(detector, frame)
-            with torch.no_grad():
-                produced = loaded(torch.from_numpy(frame).to(detector.device))
-            found = compare_outputs(produced, eager, module.output_names, detector.net.head.score_threshold)
-            problems += [f"frame of {len(frame)} points: {p}" for p in found]
-            report["checked_frames"].append({"points": len(frame), "detections": int(eager[0].shape[0])})
+        try:
+            loaded = _load_partial(partial, partial_library if ops else None)
+            for frame in probe_frames(detector):
+                eager = eager_outputs(detector, frame)
+                with torch.no_grad():
+                    produced = loaded(torch.from_numpy(frame).to(detector.device))
+                found = compare_outputs(
+                    produced, eager, module.output_names, detector.net.head.score_threshold
+                )
+                problems += [f"frame of {len(frame)} points: {p}" for p in found]
+                report["checked_frames"].append({"points": len(frame), "detections": int(eager[0].shape[0])})
+        except BaseException:
+            partial.unlink(missing_ok=True)
+            partial_library.unlink(missing_ok=True)
+            raise
         if problems:
             partial.unlink(missing_ok=True)
+            partial_library.unlink(missing_ok=True)
             raise RuntimeError(
                 f"the exported {detector.name} does not match eager: " + "; ".join(problems[:5])
             )
+    if ops:
+        os.replace(partial_library, library)
+    else:
+        library.unlink(missing_ok=True)  # an earlier export's, which this artifact does not use
     os.replace(partial, path)
     report.update(
         {"artifact": str(path), "bytes": path.stat().st_size, "format": fmt, "variant": detector.name,
-         "outputs": list(module.output_names), "detection_outputs": list(DETECTION_OUTPUTS)}
+         "outputs": list(module.output_names), "detection_outputs": list(DETECTION_OUTPUTS),
+         "op_library": str(library) if ops else None}
     )  # fmt: skip
     return report
+
+
+def _load_partial(partial: Path, library: Path | None) -> torch.nn.Module:
+    """The not yet renamed artifact's module (its library, when it has one, is radet's own build here)."""
+    if library is not None:
+        load_op_library(partial, {"op_library": {"file": library.name, "ops": list(native.OPS)}})
+    return torch.export.load(partial).module()
 
 
 def export(cfg: DictConfig) -> dict[str, Any]:
@@ -272,7 +365,11 @@ def export(cfg: DictConfig) -> dict[str, Any]:
     detector = Detector.from_checkpoint(cfg.ckpt_path, device=cfg.device, overrides=overrides)
     run_dir = Path(cfg.paths.output_dir)
     out = Path(str(cfg.out)) if cfg.get("out") else run_dir / f"{detector.name}.pt2"
-    report = export_detector(detector, out, str(cfg.format), int(cfg.max_points), bool(cfg.check))
+    native_ops = cfg.get("native_ops")
+    report = export_detector(
+        detector, out, str(cfg.format), int(cfg.max_points), bool(cfg.check),
+        None if native_ops is None else bool(native_ops),
+    )  # fmt: skip
     report["checkpoint"] = str(cfg.ckpt_path)
     run_dir.mkdir(parents=True, exist_ok=True)
     write_metrics(run_dir / "export.json", report)

@@ -11,6 +11,7 @@ import math
 import pytest
 import torch
 
+from radet.modules import native
 from radet.modules.graph_mode import graph_mode, in_graph_mode
 from radet.modules.kpconv import KPConv, SparseKPConv, kernel_points, radius_neighbors, radius_pairs
 from radet.modules.rulebook import disc_offsets, lookup_sorted, offset_rulebook
@@ -268,17 +269,17 @@ def _sparse_kpconv_case(stride: int, seed: int = 3, device: torch.device | str =
 
 
 def _in_graph_mode_if(form: str, request: pytest.FixtureRequest) -> str:
-    """Enter graph mode for the rest of the test when ``form`` is "graph" (left at its end); returns the
-    layer's form."""
-    if form == "graph":
-        mode = graph_mode()
-        mode.__enter__()
-        request.addfinalizer(lambda: mode.__exit__(None, None, None))
+    """Enter graph mode for the rest of the test when ``form`` is "graph" (the native ops' pairs where they
+    build) or "graph-torch" (the torch form's neighbour tables), left at its end; returns the layer's form."""
+    if form.startswith("graph"):
+        for mode in (graph_mode(), native.use_native(False if form == "graph-torch" else None)):
+            mode.__enter__()
+            request.addfinalizer(lambda mode=mode: mode.__exit__(None, None, None))
         return "disc"
     return form
 
 
-@pytest.mark.parametrize("form", ["disc", "kernel", "graph"])
+@pytest.mark.parametrize("form", ["disc", "kernel", "graph", "graph-torch"])
 @pytest.mark.parametrize(("stride", "max_nb"), [(1, None), (2, None), (1, 7), (8, None)])
 def test_sparse_kpconv_equals_brute_force_kpconv(
     stride: int, max_nb, form: str, caplog, request, device
@@ -305,17 +306,21 @@ def test_sparse_kpconv_equals_brute_force_kpconv(
     (expected * probe).sum().backward()
     torch.testing.assert_close(feats.grad.cpu(), feats_o.grad, rtol=1e-10, atol=1e-10)
     torch.testing.assert_close(conv.weight.grad.cpu(), weight_o.grad, rtol=1e-10, atol=1e-10)
+    assert conv.last_form == layer_form
+    if in_graph_mode():  # the neighbourhood report is the eager forms' (graph mode refuses a cap)
+        assert conv.last_neighborhood is None
+        return
     counts = [len(row) for row in brute_neighbors(xy, b, xy, b, r)]
     assert conv.last_neighborhood.within_radius.tolist() == counts
     summary = conv.last_neighborhood.summary()
     truncated = sum(c > max_nb for c in counts) / len(counts) if max_nb else 0.0
     assert summary["truncated"] == pytest.approx(truncated) and (truncated > 0) == (max_nb is not None)
     assert ("truncates" in caplog.text) == (max_nb is not None)
-    assert conv.last_form == layer_form
 
 
 @pytest.mark.parametrize(
-    ("form", "max_nb"), [("disc", None), ("disc", 7), ("kernel", None), ("kernel", 7), ("graph", None)]
+    ("form", "max_nb"),
+    [("disc", None), ("disc", 7), ("kernel", None), ("kernel", 7), ("graph", None), ("graph-torch", None)],
 )
 def test_sparse_kpconv_into_a_padded_grid_reads_only_the_unpadded_sites(
     max_nb, form: str, request, device

@@ -149,14 +149,20 @@ def test_from_coords_sorts_dense_and_rejects_duplicates() -> None:
 # Submanifold convolution
 
 
-@pytest.fixture(params=["table", "pairs", "pairs-torch", "graph"])
+@pytest.fixture(params=["table", "pairs", "pairs-torch", "graph", "graph-torch"])
 def conv_path(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) -> Iterator[str]:
     """Run a test through both implementations of rulebook_conv -- the pairs in their native form (on the
     CPU, when it builds: radet.modules.native) and in their torch form --, and through graph mode
-    (neighbour tables built without host reads: radet.modules.graph_mode)."""
+    (radet.modules.graph_mode: the native ops' pairs where they build, and the torch form's neighbour
+    tables built without host reads)."""
     monkeypatch.setattr(sparse_conv, "_TABLE_DENSITY", 0.0 if request.param == "table" else 2.0)
-    torch_form = request.param in ("table", "pairs-torch")  # with the native pairs, "auto" takes no table
-    with graph_mode(request.param == "graph"), use_native(False if torch_form else None):
+    torch_form = request.param in (
+        "table",
+        "pairs-torch",
+        "graph-torch",
+    )  # native pairs: "auto" takes no table
+    graph = request.param.startswith("graph")
+    with graph_mode(graph), use_native(False if torch_form else None):
         yield request.param
 
 

@@ -24,7 +24,7 @@ from torch import Tensor, nn
 
 from radet.modules.boxes import REG_DIM, RegColumn, decode_box_predictions
 from radet.modules.graph_mode import in_graph_mode
-from radet.modules.nms import batched_nms_rotated, batched_nms_rotated_mask
+from radet.modules.nms import batched_nms_rotated, batched_nms_rotated_graph
 from radet.modules.sparse import BEVGrid, SparseBatchNorm, SparseGrid, SparseReLU, SubMConv2d
 from radet.modules.targets import PRIOR_BIAS, assign_targets, gaussian_focal_loss, regression_l1
 
@@ -227,7 +227,7 @@ class SparseCenterHead(nn.Module):
 
         Per sample and branch, the ``top_k`` best (cell, class) scores of the sample's cells (slots past
         its cells score -1 and fail the threshold), decoded into boxes; then the fixed-length NMS
-        (:func:`~radet.modules.nms.batched_nms_rotated_mask`) over the ``top_k`` slots of every branch and
+        (:func:`~radet.modules.nms.batched_nms_rotated_graph`) over the ``top_k`` slots of every branch and
         the first ``max_detections`` kept. The same detections as :meth:`decode` (both break ties in score
         by cell and class order).
         """
@@ -251,8 +251,8 @@ class SparseCenterHead(nn.Module):
         for parts in candidates:
             boxes, scores, labels = (torch.cat(column) for column in zip(*parts, strict=True))
             valid = scores >= self.score_threshold
-            order, kept = batched_nms_rotated_mask(boxes, scores, labels, valid, self.nms_iou)
-            kept &= torch.cumsum(kept, 0) <= self.max_detections
-            index = order[kept.nonzero().squeeze(1)]
+            index = batched_nms_rotated_graph(boxes, scores, labels, valid, self.nms_iou)[
+                : self.max_detections
+            ]
             results.append(Detections(boxes[index], scores[index], labels[index]))
         return results

@@ -45,6 +45,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from radet.modules import native
 from radet.modules.graph_mode import in_graph_mode, tracing
 from radet.modules.neighbors import RadiusPairs, radius_neighbors, radius_pairs
 from radet.modules.rulebook import (
@@ -538,13 +539,14 @@ class SparseKPConv(KPConv):
 
     def rulebook(
         self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None
-    ) -> tuple[RuleBook, NeighborhoodCounts]:
-        """(rule book over the offsets with influence, neighbourhood counts over the whole disc)."""
+    ) -> tuple[RuleBook | TableRuleBook, NeighborhoodCounts | None]:
+        """(rule book over the offsets with influence, neighbourhood counts over the whole disc); in graph
+        mode (:meth:`graph_rulebook`) no counts (None)."""
         target = grid if into is None else into
         spacing = geometry.cell_size * grid.stride
         rows, _ = self.influences(spacing, grid.features.device, self.weight.dtype)
         if in_graph_mode():
-            return self._table_rulebook(grid, target, spacing, rows)
+            return self.graph_rulebook(grid, target, spacing, rows), None
 
         def build() -> tuple[RuleBook, NeighborhoodCounts]:
             # A cap ranks the neighbours among all of ``into``'s sites (the zeros included): then the
@@ -569,28 +571,28 @@ class SparseKPConv(KPConv):
         key = ("kpconv", self.radius, spacing, self.max_neighbors, tuple(rows))
         return rulebook_into(grid, target, key, build)
 
-    def _table_rulebook(
+    def graph_rulebook(
         self, grid: SparseGrid, target: SparseGrid, spacing: float, rows: list[int]
-    ) -> tuple[TableRuleBook, NeighborhoodCounts]:
-        """Graph mode's rule book: the neighbour table of the offsets with influence; the counts over
-        the whole disc from the table of every disc offset (:func:`~radet.modules.rulebook.neighbor_table`).
-        """
+    ) -> RuleBook | TableRuleBook:
+        """Graph mode's rule book of the offsets with influence (no host read): the native op's pairs where it
+        runs (:func:`~radet.modules.native.rulebook_native`), else the neighbour table
+        (:func:`~radet.modules.rulebook.neighbor_table`). No neighbourhood counts: they are the eager
+        forms' report (``last_neighborhood``), and a cap, which they would report, is refused here."""
         if self.max_neighbors is not None:
             raise ValueError(
                 f"SparseKPConv(r={self.radius:g} m): graph mode (export) needs max_neighbors=null, got "
                 f"{self.max_neighbors}"
             )
+        disc = disc_offset_list(self.radius, spacing)
+        offsets = tuple(disc[row] for row in rows)
+        same = grid.coords is target.coords
+        pairs = native.rulebook_native(grid.coords, target.coords)
+        builder = offset_rulebook if pairs else neighbor_table
 
-        def build() -> tuple[TableRuleBook, NeighborhoodCounts]:
-            disc = disc_offset_list(self.radius, spacing)
-            table = neighbor_table(
-                grid.coords, target.coords, grid.spatial_shape, disc, identity=grid.coords is target.coords
-            )
-            used = table.pairs_per_output()
-            return table.select_offsets(rows), NeighborhoodCounts(used, used)
+        def build() -> RuleBook | TableRuleBook:
+            return builder(grid.coords, target.coords, grid.spatial_shape, offsets, identity=same)
 
-        key = ("kpconv-table", self.radius, spacing, tuple(rows))
-        return rulebook_into(grid, target, key, build)
+        return rulebook_into(grid, target, ("kpconv-graph", pairs, self.radius, spacing, tuple(rows)), build)
 
     def form_costs(
         self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None, term_cost: float = 1.0
@@ -680,7 +682,8 @@ class SparseKPConv(KPConv):
         spacing = geometry.cell_size * grid.stride
         rulebook, counts = self.rulebook(grid, geometry, into)
         self.last_neighborhood = None if tracing() else counts  # no traced tensors kept
-        self._report_truncation(counts, f"SparseKPConv(r={self.radius:g} m, cells of {spacing:g} m)")
+        if counts is not None:
+            self._report_truncation(counts, f"SparseKPConv(r={self.radius:g} m, cells of {spacing:g} m)")
         rows, h, _, values, _ = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
         form = self.choose_form(grid, geometry, into)
         self.last_form = form

@@ -42,7 +42,6 @@ from torch import nn
 from torch.utils.hooks import RemovableHandle
 
 from radet.errors import ConfigError
-from radet.modules.graph_mode import tracing
 
 log = logging.getLogger(__name__)
 
@@ -123,7 +122,50 @@ def build(verbose: bool = False) -> None:
         is_python_module=False,
         verbose=verbose,
     )
+    _register_fakes()
     _state["loaded"] = True
+
+
+def _register_fakes() -> None:
+    """Fake kernels of the ops (once per process): the output shapes from the input shapes, the
+    data-dependent sizes (pairs found, boxes kept) as unbacked symbols, so that ``torch.export`` keeps each
+    op as one node of the graph instead of refusing it (``radet.export``). Running a saved artifact needs
+    only the library (``torch.ops.load_library``), not these."""
+    if _state.get("fakes"):
+        return
+
+    @torch.library.register_fake("radet::offset_rulebook")
+    def _offset_rulebook(in_coords, out_coords, height, width, offsets, max_per_output):
+        pairs = torch.library.get_ctx().new_dynamic_size()
+        index = in_coords.new_empty((pairs,), dtype=torch.int64)
+        counts = in_coords.new_empty((offsets.shape[0],), dtype=torch.int64)
+        candidates = in_coords.new_empty(
+            (out_coords.shape[0] if max_per_output >= 1 else 0,), dtype=torch.int64
+        )
+        return index, torch.empty_like(index), counts, candidates
+
+    @torch.library.register_fake("radet::pairs_conv_forward")
+    def _pairs_conv_forward(features, weight, in_index, out_index, counts, num_outputs, centre, bias):
+        return features.new_empty((num_outputs, weight.shape[2]))
+
+    @torch.library.register_fake("radet::pairs_conv_backward")
+    def _pairs_conv_backward(grad_out, features, weight, in_index, out_index, counts, centre, need_f, need_w):
+        grad_features = torch.empty_like(features) if need_f else features.new_empty((0,))
+        grad_weight = torch.empty_like(weight) if need_w else features.new_empty((0,))
+        return grad_features, grad_weight
+
+    @torch.library.register_fake("radet::nms_rotated")
+    def _nms_rotated(boxes, scores, labels, iou_threshold):
+        return boxes.new_empty((torch.library.get_ctx().new_dynamic_size(),), dtype=torch.int64)
+
+    _state["fakes"] = True
+
+
+def library_path() -> Path:
+    """The built op library (``torch.ops.load_library(path)`` loads the ops without radet); builds it
+    first if needed (:class:`NativeBuildError` when it cannot)."""
+    build()
+    return build_folder() / f"{_NAME}.so"
 
 
 def build_folder() -> Path:
@@ -209,13 +251,14 @@ def pin_form(module: nn.Module, enabled: bool) -> list[RemovableHandle]:
 
 def rulebook_native(*coords: torch.Tensor) -> bool:
     """Whether a native op takes these tensors (the rule books' coordinates, the pairs convolution's
-    operands): CPU, not while tracing (an export takes the torch code), and the native form selected."""
-    return all(c.device.type == "cpu" for c in coords) and not tracing() and enabled()
+    operands): CPU and the native form selected. While tracing (``torch.export``) too: the exported graph
+    then holds the ops as nodes (their fake kernels give the sizes), and the artifact needs the library."""
+    return all(c.device.type == "cpu" for c in coords) and enabled()
 
 
 def pairs_conv_native(features: torch.Tensor, weight: torch.Tensor) -> bool:
     """Whether the native pairs convolution takes these operands: CPU, float32 / float64, one dtype, no
-    autocast, not while tracing, and the native form selected."""
+    autocast, and the native form selected."""
     return (
         features.dtype in (torch.float32, torch.float64)
         and weight.dtype == features.dtype

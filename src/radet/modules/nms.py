@@ -11,8 +11,10 @@ Which form runs:
   and built (:func:`radet.modules.native.rulebook_native`): the native op ``torch.ops.radet.nms_rotated``
   (csrc/nms_rotated.cpp), the whole greedy per-class pass in one call, clipping only the pairs the pass
   needs, in double precision; it keeps the same boxes in the same order as the torch form.
-- otherwise (CUDA, half precision, tracing, ``RADET_NATIVE=0``, no build) the torch form above;
-  :func:`nms_rotated` and :func:`batched_nms_rotated_mask` (graph mode) always run in torch.
+- otherwise (CUDA, half precision, ``RADET_NATIVE=0``, no build) the torch form above;
+  :func:`nms_rotated` and :func:`batched_nms_rotated_mask` always run in torch.
+- in graph mode (:func:`batched_nms_rotated_graph`, what an export traces) the native op where it runs (the
+  exported graph then holds it as one node), else :func:`batched_nms_rotated_mask`.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from radet.modules import native
 from radet.modules.boxes import BEV_MIN_DIM
 from radet.modules.rotated_iou import rotated_iou_bev
 
-__all__ = ["batched_nms_rotated", "batched_nms_rotated_mask", "nms_rotated"]
+__all__ = ["batched_nms_rotated", "batched_nms_rotated_graph", "batched_nms_rotated_mask", "nms_rotated"]
 
 
 def _check_inputs(boxes: Tensor, scores: Tensor, iou_threshold: float) -> None:
@@ -172,3 +174,32 @@ def batched_nms_rotated_mask(
     first = next_alive(torch.full((), -1, dtype=torch.int64, device=boxes.device), keep)
     _, kept, _ = while_loop(more, step, (first, torch.zeros_like(keep), keep))
     return order, kept
+
+
+def batched_nms_rotated_graph(
+    boxes: Tensor, scores: Tensor, labels: Tensor, valid: Tensor, iou_threshold: float
+) -> Tensor:
+    """:func:`batched_nms_rotated` of the ``valid`` candidates in graph mode (no host read, no data branch).
+
+    Where the native op takes the inputs (:func:`_native_takes`) it runs on the valid candidates (their
+    number and the number kept are data-dependent sizes of the graph); otherwise the fixed-size
+    :func:`batched_nms_rotated_mask`. The same boxes in the same order either way.
+
+    Args:
+        boxes: ``[N, >=7]``; scores: ``[N]``; labels: ``[N]`` int; valid: ``[N]`` bool.
+        iou_threshold: as in :func:`nms_rotated`.
+
+    Returns:
+        ``[K]`` int64 indices into ``boxes`` of the kept candidates, by descending score (ties by index).
+    """
+    if _native_takes(boxes, scores, labels):
+        candidates = valid.nonzero().squeeze(1)
+        kept = torch.ops.radet.nms_rotated(
+            boxes.index_select(0, candidates),
+            scores.index_select(0, candidates),
+            labels.index_select(0, candidates).to(torch.int64),
+            float(iou_threshold),
+        )
+        return candidates.index_select(0, kept)
+    order, kept = batched_nms_rotated_mask(boxes, scores, labels, valid, iou_threshold)
+    return order[kept.nonzero().squeeze(1)]

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor
 
 from radet.modules import native
-from radet.modules.graph_mode import constant_cache
+from radet.modules.graph_mode import constant_cache, tracing
 
 T = TypeVar("T")
 
@@ -121,7 +121,10 @@ class RuleBook:
         in_index: [P] int64 input site of each active pair, pairs grouped by offset.
         out_index: [P] int64 output site of each active pair.
         counts: number of pairs of each offset (python ints, K of them): offset k owns the slice
-            ``sum(counts[:k]) : sum(counts[:k + 1])`` of ``in_index`` / ``out_index``.
+            ``sum(counts[:k]) : sum(counts[:k + 1])`` of ``in_index`` / ``out_index``. While tracing
+            (``torch.export``) a native rule book holds them as the native op's [K] int64 tensor instead
+            (the values are data there); the methods that slice by them then refuse
+            (:meth:`host_counts`), the native convolution takes the tensor (:meth:`count_tensor`).
         num_inputs: M_in.
         num_outputs: M_out.
         identity_offset: an offset whose pairs are exactly (m, m) for every site, or None (the
@@ -132,7 +135,7 @@ class RuleBook:
 
     in_index: Tensor
     out_index: Tensor
-    counts: tuple[int, ...]
+    counts: tuple[int, ...] | Tensor
     num_inputs: int
     num_outputs: int
     identity_offset: int | None = None
@@ -147,6 +150,21 @@ class RuleBook:
     def num_pairs(self) -> int:
         return self.in_index.numel()
 
+    def host_counts(self) -> tuple[int, ...]:
+        """``counts`` as Python ints; a traced rule book's are data (ValueError naming the way out)."""
+        if isinstance(self.counts, Tensor):
+            raise ValueError(
+                "this rule book's pair counts are traced data (torch.export with the native ops): only the "
+                "native convolution takes it; RADET_NATIVE=0 exports the torch forms instead"
+            )
+        return self.counts
+
+    def count_tensor(self) -> Tensor:
+        """``counts`` as a [K] int64 CPU tensor (what the native convolution takes)."""
+        if isinstance(self.counts, Tensor):
+            return self.counts
+        return torch.tensor(self.counts, dtype=torch.int64)
+
     @property
     def neighbors(self) -> Tensor:
         """[M_out, K] int64: the input site feeding output o through offset k, or ``num_inputs``
@@ -159,7 +177,7 @@ class RuleBook:
                 device=self.in_index.device,
             )
             start = 0  # offset by offset: the pairs' offsets are known from ``counts`` (no upload)
-            for k, n in enumerate(self.counts):
+            for k, n in enumerate(self.host_counts()):
                 if n:
                     table[self.out_index[start : start + n], k] = self.in_index[start : start + n]
                 start += n
@@ -168,14 +186,15 @@ class RuleBook:
 
     def pairs(self, k: int) -> tuple[Tensor, Tensor]:
         """(in_index, out_index) of offset ``k``: two [P_k] int64 tensors."""
-        start = sum(self.counts[:k])
-        stop = start + self.counts[k]
+        counts = self.host_counts()
+        start = sum(counts[:k])
+        stop = start + counts[k]
         return self.in_index[start:stop], self.out_index[start:stop]
 
     def pair_offsets(self) -> Tensor:
         """[P] int64 offset of each pair (from ``counts``: one upload of their running sums, a search)."""
         device = self.in_index.device
-        ends = torch.tensor(list(itertools.accumulate(self.counts)), dtype=torch.int64, device=device)
+        ends = torch.tensor(list(itertools.accumulate(self.host_counts())), dtype=torch.int64, device=device)
         return segment_ids(ends, self.num_pairs)
 
     def pairs_per_output(self) -> Tensor:
@@ -186,8 +205,9 @@ class RuleBook:
         """The rule book of the offsets ``keep`` only (in that order; e.g. those with a non-zero weight)."""
         if keep == list(range(self.kernel_volume)):
             return self
+        counts = self.host_counts()
         starts = [0]
-        for n in self.counts:
+        for n in counts:
             starts.append(starts[-1] + n)
         slices = [slice(starts[k], starts[k + 1]) for k in keep]
         empty = self.in_index[:0]
@@ -197,7 +217,7 @@ class RuleBook:
         return RuleBook(
             in_index,
             out_index,
-            tuple(self.counts[k] for k in keep),
+            tuple(counts[k] for k in keep),
             self.num_inputs,
             self.num_outputs,
             identity,
@@ -619,7 +639,7 @@ def _native_rulebook(
     return RuleBook(
         in_index,
         out_index,
-        tuple(counts.tolist()),
+        counts if tracing() else tuple(counts.tolist()),  # a traced graph passes the tensor on, unread
         in_coords.shape[0],
         out_coords.shape[0],
         plan.centre if identity and plan is not None else None,

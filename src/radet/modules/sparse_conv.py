@@ -142,7 +142,7 @@ class _PairsConv(torch.autograd.Function):
                 weight,
                 rulebook.in_index,
                 rulebook.out_index,
-                list(rulebook.counts),
+                rulebook.count_tensor(),
                 rulebook.num_outputs,
                 -1 if centre is None else centre,
                 None if bias is None else bias.to(dtype),
@@ -156,12 +156,13 @@ class _PairsConv(torch.autograd.Function):
             out = features.new_zeros((rulebook.num_outputs, c_out), dtype=accumulate)
             if bias is not None:
                 out += bias.to(accumulate)
-        largest = max((n for kk, n in enumerate(rulebook.counts) if kk != centre), default=0)
+        counts = rulebook.host_counts()
+        largest = max((n for kk, n in enumerate(counts) if kk != centre), default=0)
         if plain and largest:
             gathered = features.new_empty((largest, c_in))
             products = features.new_empty((largest, c_out))
         start = 0
-        for kk, n in enumerate(rulebook.counts):
+        for kk, n in enumerate(counts):
             if n and kk != centre:
                 in_idx = rulebook.in_index[start : start + n]
                 out_idx = rulebook.out_index[start : start + n]
@@ -192,7 +193,7 @@ class _PairsConv(torch.autograd.Function):
                 weight,
                 rulebook.in_index,
                 rulebook.out_index,
-                list(rulebook.counts),
+                rulebook.count_tensor(),
                 -1 if centre is None else centre,
                 need_features,
                 need_weight,
@@ -209,11 +210,12 @@ class _PairsConv(torch.autograd.Function):
         grad_weight = torch.zeros_like(weight_in) if need_weight else None
         k, c_in, c_out = weight.shape
         plain = features.dtype == accumulate == weight_in.dtype == features_in.dtype
-        largest = max((n for kk, n in enumerate(rulebook.counts) if kk != centre), default=0)
+        counts = rulebook.host_counts()
+        largest = max((n for kk, n in enumerate(counts) if kk != centre), default=0)
         if plain and largest:  # buffers for every offset's gathers and products (see the class docstring)
             grads, inputs, products = (features.new_empty((largest, c)) for c in (c_out, c_in, c_in))
         start = 0
-        for kk, n in enumerate(rulebook.counts):
+        for kk, n in enumerate(counts):
             if n == 0:
                 continue
             if kk == centre:
@@ -333,8 +335,8 @@ class SubMConv2d(_ConvBase):
 
     def rulebook(self, grid: SparseGrid, into: SparseGrid | None = None) -> RuleBook | TableRuleBook:
         """The rule book from ``grid``'s sites to ``into``'s (default: ``grid``'s own); in graph mode
-        its neighbour table (:mod:`radet.modules.graph_mode`)."""
-        if in_graph_mode():
+        (:mod:`radet.modules.graph_mode`) the native op's pairs where it runs, else its neighbour table."""
+        if in_graph_mode() and not native.rulebook_native(grid.coords):
             offsets = kernel_offset_list(self.kernel_size, self.dilation)
             target = grid if into is None else into
             same = target.coords is grid.coords

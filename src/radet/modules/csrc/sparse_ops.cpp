@@ -13,8 +13,10 @@
 // plain row loops.
 //
 // Rule book layout (radet.modules.rulebook.RuleBook): in_index / out_index [P] int64, pairs grouped
-// by offset, counts[k] pairs for offset k; `centre` is the identity offset (pairs (m, m) for every
-// site, no gather or scatter) or -1.
+// by offset, counts[k] pairs for offset k (counts: an int64 CPU tensor [K], not a list of ints, so that an
+// exported graph can pass the rule book op's output on without reading it: a traced program holds these
+// ops whole, their fake kernels in radet.modules.native giving the sizes); `centre` is the identity offset
+// (pairs (m, m) for every site, no gather or scatter) or -1.
 
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
@@ -29,8 +31,17 @@ namespace {
 
 constexpr int64_t kGrainRows = 256;
 
+// The per-offset pair counts as host ints (a CPU tensor's values: no device read).
+std::vector<int64_t> host_counts(const at::Tensor& counts) {
+  TORCH_CHECK(counts.device().is_cpu() && counts.scalar_type() == at::kLong && counts.dim() == 1,
+              "radet pairs_conv: counts must be an int64 CPU tensor [K]");
+  const auto contiguous = counts.contiguous();
+  const int64_t* ptr = contiguous.data_ptr<int64_t>();
+  return std::vector<int64_t>(ptr, ptr + contiguous.numel());
+}
+
 void check_inputs(const at::Tensor& features, const at::Tensor& weight, const at::Tensor& in_index,
-                  const at::Tensor& out_index, at::IntArrayRef counts, int64_t centre) {
+                  const at::Tensor& out_index, const std::vector<int64_t>& counts, int64_t centre) {
   TORCH_CHECK(features.device().is_cpu() && weight.device().is_cpu(), "radet pairs_conv: CPU tensors only");
   TORCH_CHECK(features.dim() == 2 && weight.dim() == 3, "radet pairs_conv: features [M, C_in], weight [K, C_in, C_out]");
   TORCH_CHECK(features.size(1) == weight.size(1), "radet pairs_conv: features have ", features.size(1),
@@ -43,7 +54,10 @@ void check_inputs(const at::Tensor& features, const at::Tensor& weight, const at
   TORCH_CHECK(centre >= -1 && centre < weight.size(0), "radet pairs_conv: centre offset ", centre, " of ",
               weight.size(0));
   int64_t total = 0;
-  for (int64_t n : counts) total += n;
+  for (int64_t n : counts) {
+    TORCH_CHECK(n >= 0, "radet pairs_conv: a negative pair count (", n, ")");
+    total += n;
+  }
   TORCH_CHECK(in_index.numel() == total && out_index.numel() == total, "radet pairs_conv: ", total,
               " pairs counted, ", in_index.numel(), " / ", out_index.numel(), " indices given");
 }
@@ -56,7 +70,7 @@ void check_range(const at::Tensor& index, int64_t size, const char* what) {
               " index outside [0, ", size, "): ", low.item<int64_t>(), " .. ", high.item<int64_t>());
 }
 
-int64_t largest_count(at::IntArrayRef counts, int64_t centre) {
+int64_t largest_count(const std::vector<int64_t>& counts, int64_t centre) {
   int64_t largest = 0;
   for (int64_t k = 0; k < static_cast<int64_t>(counts.size()); ++k)
     if (k != centre) largest = std::max(largest, counts[k]);
@@ -85,8 +99,9 @@ void scatter_add_rows(scalar_t* dst, const scalar_t* src, const int64_t* index, 
 
 at::Tensor pairs_conv_forward(const at::Tensor& features_in, const at::Tensor& weight_in,
                               const at::Tensor& in_index_in, const at::Tensor& out_index_in,
-                              at::IntArrayRef counts, int64_t num_outputs, int64_t centre,
+                              const at::Tensor& counts_in, int64_t num_outputs, int64_t centre,
                               const c10::optional<at::Tensor>& bias) {
+  const auto counts = host_counts(counts_in);
   check_inputs(features_in, weight_in, in_index_in, out_index_in, counts, centre);
   const auto features = features_in.contiguous();
   const auto weight = weight_in.contiguous();
@@ -129,8 +144,9 @@ at::Tensor pairs_conv_forward(const at::Tensor& features_in, const at::Tensor& w
 // (grad_features [M_in, C_in] or an empty tensor, grad_weight [K, C_in, C_out] or an empty tensor).
 std::tuple<at::Tensor, at::Tensor> pairs_conv_backward(const at::Tensor& grad_out_in, const at::Tensor& features_in,
                                                        const at::Tensor& weight_in, const at::Tensor& in_index_in,
-                                                       const at::Tensor& out_index_in, at::IntArrayRef counts,
+                                                       const at::Tensor& out_index_in, const at::Tensor& counts_in,
                                                        int64_t centre, bool need_features, bool need_weight) {
+  const auto counts = host_counts(counts_in);
   check_inputs(features_in, weight_in, in_index_in, out_index_in, counts, centre);
   const auto grad_out = grad_out_in.contiguous();
   const auto features = features_in.contiguous();
@@ -266,11 +282,11 @@ std::tuple<at::Tensor, at::Tensor, at::Tensor, at::Tensor> offset_rulebook(
 
 TORCH_LIBRARY(radet, m) {
   m.def(
-      "pairs_conv_forward(Tensor features, Tensor weight, Tensor in_index, Tensor out_index, int[] counts, "
-      "int num_outputs, int centre, Tensor? bias) -> Tensor");
+      "pairs_conv_forward(Tensor features, Tensor weight, Tensor in_index, Tensor out_index, Tensor counts, "
+      "SymInt num_outputs, int centre, Tensor? bias) -> Tensor");
   m.def(
       "pairs_conv_backward(Tensor grad_out, Tensor features, Tensor weight, Tensor in_index, Tensor out_index, "
-      "int[] counts, int centre, bool need_features, bool need_weight) -> (Tensor, Tensor)");
+      "Tensor counts, int centre, bool need_features, bool need_weight) -> (Tensor, Tensor)");
   m.def(
       "offset_rulebook(Tensor in_coords, Tensor out_coords, int height, int width, Tensor offsets, "
       "int max_per_output) -> (Tensor, Tensor, Tensor, Tensor)");
