@@ -5,7 +5,6 @@ from __future__ import annotations
 import itertools
 import math
 
-import pytest
 import torch
 from torch import nn
 
@@ -30,10 +29,10 @@ def neighbours_within(offset_ok) -> int:
 
 
 class Two(nn.Module):
-    def __init__(self, form: str = "disc") -> None:
+    def __init__(self) -> None:
         super().__init__()
         self.conv = SubMConv2d(3, 5, 3, bias=False)
-        self.kpconv = SparseKPConv(5, 4, radius=1.1, form=form)  # cells 0.5 m apart: |d| <= 1.1 m
+        self.kpconv = SparseKPConv(5, 4, radius=1.1)  # cells 0.5 m apart: |d| <= 1.1 m
         self.linear = nn.Linear(4, 2)
 
     def forward(self, g: SparseGrid) -> torch.Tensor:
@@ -41,9 +40,8 @@ class Two(nn.Module):
         return self.linear(out.features)
 
 
-@pytest.mark.parametrize("form", ["disc", "kernel"])
-def test_macs_of_sparse_conv_kpconv_and_linear_equal_a_hand_count(form: str) -> None:
-    model = Two(form).eval()
+def test_macs_of_sparse_conv_kpconv_and_linear_equal_a_hand_count() -> None:
+    model = Two().eval()
     counter = WorkCounter(model, lambda: None)
     with torch.no_grad():
         model(grid(3))
@@ -54,24 +52,9 @@ def test_macs_of_sparse_conv_kpconv_and_linear_equal_a_hand_count(form: str) -> 
     rulebook, _ = model.kpconv.rulebook(model.conv(grid(3)), GEOMETRY)
     # every disc offset has influence here, so the pairs are the disc's; plus W'_d = sum_k h_dk W_k
     assert rulebook.num_pairs == disc_pairs
-    k = model.kpconv.num_kernel_points
-    if form == "disc":
-        weights = rulebook.kernel_volume * k * 5 * 4
-        assert counter.layers["kpconv"].macs == disc_pairs * 5 * 4 + weights
-    else:  # terms: (pair, kernel point) with the kernel point within sigma of the pair's offset
-        kernel, sigma = model.kpconv.kernel_points.double(), model.kpconv.sigma
-
-        def terms(di: int, dj: int) -> int:
-            offset = torch.tensor([di * 0.5, dj * 0.5], dtype=torch.float64)
-            return int((torch.linalg.norm(kernel - offset, dim=1) < sigma).sum())
-
-        total = sum(
-            terms(k2 - i, m - j)
-            for (b, i, j), (c, k2, m) in itertools.product(SITES, SITES)
-            if b == c and math.hypot((k2 - i) * 0.5, (m - j) * 0.5) <= 1.1
-        )
-        assert counter.layers["kpconv"].macs == total * 5 + len(SITES) * k * 5 * 4
-    assert counter.layers["kpconv"].kind == f"KPConv/{form}"
+    weights = rulebook.kernel_volume * model.kpconv.num_kernel_points * 5 * 4
+    assert counter.layers["kpconv"].macs == disc_pairs * 5 * 4 + weights
+    assert counter.layers["kpconv"].kind == "SparseKPConv"
     assert counter.layers["linear"].macs == len(SITES) * 4 * 2
     assert all(t.calls == 1 and t.seconds > 0 for t in counter.layers.values())
 

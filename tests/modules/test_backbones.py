@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 from functools import partial
 
+import pytest
 import torch
 import torch.nn.functional as F
 
@@ -158,3 +159,10 @@ def test_dpvc_block_uses_every_cell_within_the_radius_by_default() -> None:
     assert conv.last_neighborhood.used.tolist() == within.tolist()
     assert conv.last_neighborhood.summary()["truncated"] == 0.0
     assert int(within.max()) > 16  # more than the old 16-nearest cap would have kept
+
+
+def test_a_config_naming_the_removed_kpconv_form_fails_in_one_line() -> None:
+    geometry = BEVGrid(x_min=-4, x_max=4, y_min=-4, y_max=4, cell_size=0.5)
+    DPVCBlock(4, 4, geometry, kpconv_form="disc")  # what checkpoints before 2026-12-22 recorded
+    with pytest.raises(ValueError, match="kpconv_form='kernel': the KPConv kernel-point form was removed"):
+        DPVCBlock(4, 4, geometry, kpconv_form="kernel")

@@ -268,26 +268,24 @@ def _sparse_kpconv_case(stride: int, seed: int = 3, device: torch.device | str =
     return grid, GEOMETRY.cell_centres(coords[:, 1:], stride, dtype=F64), coords[:, 0]
 
 
-def _in_graph_mode_if(form: str, request: pytest.FixtureRequest) -> str:
+def _in_graph_mode_if(form: str, request: pytest.FixtureRequest) -> None:
     """Enter graph mode for the rest of the test when ``form`` is "graph" (the native ops' pairs where they
-    build) or "graph-torch" (the torch form's neighbour tables), left at its end; returns the layer's form."""
+    build) or "graph-torch" (the torch form's neighbour tables), left at its end."""
     if form.startswith("graph"):
         for mode in (graph_mode(), native.use_native(False if form == "graph-torch" else None)):
             mode.__enter__()
             request.addfinalizer(lambda mode=mode: mode.__exit__(None, None, None))
-        return "disc"
-    return form
 
 
-@pytest.mark.parametrize("form", ["disc", "kernel", "graph", "graph-torch"])
+@pytest.mark.parametrize("form", ["disc", "graph", "graph-torch"])
 @pytest.mark.parametrize(("stride", "max_nb"), [(1, None), (2, None), (1, 7), (8, None)])
 def test_sparse_kpconv_equals_brute_force_kpconv(
     stride: int, max_nb, form: str, caplog, request, device
 ) -> None:
     grid, xy, b = _sparse_kpconv_case(stride, device=device)
     r = 2.25
-    layer_form = _in_graph_mode_if(form, request)
-    conv = SparseKPConv(3, 5, radius=r, max_neighbors=max_nb, form=layer_form).double().to(device)
+    _in_graph_mode_if(form, request)
+    conv = SparseKPConv(3, 5, radius=r, max_neighbors=max_nb).double().to(device)
     if in_graph_mode() and max_nb is not None:  # graph mode (export) takes whole neighbourhoods only
         with pytest.raises(ValueError, match="max_neighbors=null"):
             conv(grid, GEOMETRY)
@@ -306,7 +304,6 @@ def test_sparse_kpconv_equals_brute_force_kpconv(
     (expected * probe).sum().backward()
     torch.testing.assert_close(feats.grad.cpu(), feats_o.grad, rtol=1e-10, atol=1e-10)
     torch.testing.assert_close(conv.weight.grad.cpu(), weight_o.grad, rtol=1e-10, atol=1e-10)
-    assert conv.last_form == layer_form
     if in_graph_mode():  # the neighbourhood report is the eager forms' (graph mode refuses a cap)
         assert conv.last_neighborhood is None
         return
@@ -320,15 +317,15 @@ def test_sparse_kpconv_equals_brute_force_kpconv(
 
 @pytest.mark.parametrize(
     ("form", "max_nb"),
-    [("disc", None), ("disc", 7), ("kernel", None), ("kernel", 7), ("graph", None), ("graph-torch", None)],
+    [("disc", None), ("disc", 7), ("graph", None), ("graph-torch", None)],
 )
 def test_sparse_kpconv_into_a_padded_grid_reads_only_the_unpadded_sites(
     max_nb, form: str, request, device
 ) -> None:
     grid, _, _ = _sparse_kpconv_case(1, seed=5, device=device)
     padded = voxel_padding(grid)  # zeros at the new sites
-    layer_form = _in_graph_mode_if(form, request)
-    conv = SparseKPConv(3, 4, radius=1.8, max_neighbors=max_nb, form=layer_form).double().to(device)
+    _in_graph_mode_if(form, request)
+    conv = SparseKPConv(3, 4, radius=1.8, max_neighbors=max_nb).double().to(device)
     feats = grid.features.clone().requires_grad_()
     skipping = conv(grid.replace_features(feats), GEOMETRY, into=padded)
     plain = conv(padded, GEOMETRY)
@@ -383,17 +380,16 @@ def test_sparse_kpconv_rulebook_is_shared_and_memoised() -> None:
     assert len(padded.cache) >= 1 and padded.cache is not grid.cache
 
 
-@pytest.mark.parametrize("form", ["disc", "kernel"])
-def test_sparse_kpconv_backward_keeps_the_features_not_the_gathered_pairs(form: str) -> None:
+def test_sparse_kpconv_backward_keeps_the_features_not_the_gathered_pairs() -> None:
     """A 177-offset disc gathers each input ~dozens of times; autograd must not keep those copies
-    (the disc form keeps the features and W', the kernel form its influence-weighted sums)."""
+    (the layer keeps the features and W')."""
     geometry = BEVGrid(x_min=-10, x_max=10, y_min=-10, y_max=10, cell_size=0.5)
     gen = torch.Generator().manual_seed(0)
     occ = torch.rand(1, 40, 40, generator=gen) < 0.4
     coords = occ.nonzero()
     feats = torch.randn(len(coords), 16, generator=gen, requires_grad=True)
     grid = SparseGrid(feats, coords, (40, 40), 1, 1)
-    conv = SparseKPConv(16, 16, radius=3.75, form=form)
+    conv = SparseKPConv(16, 16, radius=3.75)
     saved: list[int] = []
 
     def pack(t: torch.Tensor) -> torch.Tensor:
@@ -404,10 +400,7 @@ def test_sparse_kpconv_backward_keeps_the_features_not_the_gathered_pairs(form: 
         out = conv(grid, geometry)
     rulebook, _ = conv.rulebook(grid, geometry)
     assert rulebook.num_pairs > 40 * len(coords)  # each input is read over 40 times
-    if form == "disc":
-        bound = 2 * feats.numel() + 2 * rulebook.kernel_volume * 16 * 16  # features, W' = h @ W, factors
-    else:
-        bound = len(coords) * conv.num_kernel_points * 16 + conv.weight.numel()  # the sums [M, K C], W
+    bound = 2 * feats.numel() + 2 * rulebook.kernel_volume * 16 * 16  # features, W' = h @ W, factors
     assert sum(saved) <= bound
     assert rulebook.num_pairs * 16 > 2 * bound  # what keeping the gathered inputs would take
     out.features.sum().backward()

@@ -13,5 +13,4 @@ block:
   num_kernel_points: 15  # paper gives 15 for SKPBEV; the same kernel for the DPVC KPConv (our choice)
   kpconv_sigma: null  # 0.48 * radius (KPConv-PyTorch: KP_extent / conv_radius = 1.2 / 2.5)
   max_neighbors: null  # every cell within the radius; an int caps it (logged when it truncates)
-  kpconv_form: disc  # disc | kernel | auto: the same KPConv in two orders of summation; disc is faster on a CPU (docs/benchmarks.md)
   skip_padding_zeros: true  # exact: first layers read only the unpadded sites (padded ones are zero)

@@ -6,10 +6,8 @@ records the multiply-adds (MACs) the layer's arithmetic needs and its wall time:
 - ``SubMConv2d`` / ``SparseConv2d``: rule-book pairs x C_in x C_out (pairs = (input, output, offset)
   triples with both sites active: the useful work; the "table" algorithm also multiplies the empty
   slots, which shows as a lower fraction). On a full grid (dense backbone): B H W k^2 C_in C_out.
-- ``SparseKPConv``, in the form the call ran (kind ``KPConv/disc`` or ``KPConv/kernel``,
-  :func:`~radet.modules.kpconv.kpconv_form_costs`): disc = pairs over the disc x C_in x C_out, plus
-  building W'_d = sum_k h_dk W_k (O' x K x C_in x C_out); kernel = terms x C_in (the influence-weighted
-  sums) + outputs x K C_in x C_out.
+- ``SparseKPConv`` (:meth:`~radet.modules.kpconv.SparseKPConv.macs`): pairs over the disc x C_in x C_out,
+  plus building W'_d = sum_k h_dk W_k (O' x K x C_in x C_out).
 - ``KPConv`` on points: pairs x K x C_in (the influence-weighted sums) + queries x K C_in x C_out.
 - ``nn.Linear``: rows x in x out; ``nn.Conv2d``: output elements x C_in x k^2 / groups.
 
@@ -83,13 +81,7 @@ def layer_work(module: nn.Module, args: tuple, kwargs: dict, output: object) -> 
         into = _grid_argument(args, kwargs, 2, "into")
         c_in, c_out = module.in_channels, module.out_channels
         size = grid.features.element_size()
-        macs = int(module.form_costs(grid, geometry, into)[module.last_form or "disc"])
-        if module.last_form == "kernel":
-            terms = module.kernel_terms(grid, geometry, into).num_terms
-            rows = (grid if into is None else into).num_sites
-            return Work(
-                macs, max(macs // (c_in * c_out), 1), c_in, c_out, (terms * c_in + rows * c_out) * size
-            )
+        macs = module.macs(grid, geometry, into)
         pairs = module.rulebook(grid, geometry, into)[0].num_pairs
         return Work(macs, pairs, c_in, c_out, pairs * (c_in + c_out) * size)
     if isinstance(module, KPConv):
@@ -160,9 +152,6 @@ class WorkCounter:
             self._active.pop()
             work = layer_work(module, args, kwargs, output)
             totals = self.layers[name]
-            if isinstance(module, SparseKPConv):  # the form this call ran ("mixed" across calls)
-                kind = f"KPConv/{module.last_form}"
-                totals.kind = kind if totals.calls == 0 or totals.kind == kind else "KPConv/mixed"
             totals.calls += 1
             totals.seconds += elapsed
             if work is not None:

@@ -43,13 +43,10 @@ those Hydra overrides and times both in the same interleaved passes: the table g
 ``<variant> [<label>]`` each, and the after / before latency ratio is printed per variant. E.g.
 the settings before the whole-radius KPConv (DPVCN variants: the options of the DPVC block factory):
 ``model.backbone.block.max_neighbors=16 model.backbone.block.skip_padding_zeros=false
-model.backbone.fpn_layers=1``; or KPConv's other order of summation,
-``model.backbone.block.kpconv_form=disc`` as the baseline of ``--overrides
-model.backbone.block.kpconv_form=auto``. ``--baseline-form torch`` runs the baseline rows with the sparse
+model.backbone.fpn_layers=1``. ``--baseline-form torch`` runs the baseline rows with the sparse
 convolutions' torch form, the others with the native one (:mod:`radet.modules.native`): e.g. ``--baseline-form
 torch --baseline-label torch`` alone times both forms of every variant. The per-layer roofline of a
-variant (``--roofline-layers``) is then printed for its baseline row too, each KPConv's kind naming the
-form it ran (``KPConv/disc``, ``KPConv/kernel``).
+variant (``--roofline-layers``) is then printed for its baseline row too.
 
 Without ``--root`` a synthetic dataset (``--generate-scenes`` x ``--generate-duration`` s) is
 generated into a temporary folder and removed at the end; the index cache always goes to a

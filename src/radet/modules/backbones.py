@@ -13,9 +13,9 @@ Encoder (both): blocks with ``channels`` (the paper: 72, 96, 128, 146, 160) at s
   itself and acts as a linear layer); ``kpconv_radius_per_stride=True`` scales it with the stride.
   The first SubMConv and the first KPConv of a block read only the sites active before padding
   (the padded ones hold zeros): the same result as reading the padded grid, for less work
-  (``skip_padding_zeros=False`` reads the padded grid, for tests and benchmarks). ``kpconv_form``
-  ("disc", the default; "kernel", "auto") picks the order of KPConv's sums: the same operator, a
-  different number of multiply-adds (:class:`~radet.modules.kpconv.SparseKPConv`).
+  (``skip_padding_zeros=False`` reads the padded grid, for tests and benchmarks). ``kpconv_form`` takes
+  "disc" only, the order of KPConv's sums there is (:class:`~radet.modules.kpconv.SparseKPConv`): it stays
+  a parameter so that the configs of checkpoints written before 2026-12-22 still build.
 
 FPN neck (paper: "DPVC blocks only in the encoder"; "the FPN blocks upsample the feature map and
 apply a SSC block"): top-down from the deepest level, each level = lateral Linear(encoder
@@ -101,12 +101,11 @@ class KPConvBranch(nn.Module):
         num_kernel_points: int,
         max_neighbors: int | None = None,
         sigma: float | None = None,
-        form: str = "disc",
     ) -> None:
         super().__init__()
         self.geometry = geometry
         self.convs = nn.ModuleList(
-            SparseKPConv(c, out_channels, radius, num_kernel_points, sigma, max_neighbors, form=form)
+            SparseKPConv(c, out_channels, radius, num_kernel_points, sigma, max_neighbors)
             for c in (in_channels, out_channels)
         )
         self.norms = nn.ModuleList(SparseBatchNorm(out_channels) for _ in range(2))
@@ -139,12 +138,17 @@ class DPVCBlock(nn.Module):
         kpconv_form: str = "disc",
     ) -> None:
         super().__init__()
+        if kpconv_form != "disc":
+            raise ValueError(
+                f"kpconv_form={kpconv_form!r}: the KPConv kernel-point form was removed on 2026-12-22 "
+                "(slower at every layer measured, docs/benchmarks.md); 'disc' is the only form"
+            )
         radius = kpconv_radius * (stride if kpconv_radius_per_stride else 1)
         sigma = None if kpconv_sigma is None else kpconv_sigma * (stride if kpconv_radius_per_stride else 1)
         self.skip_padding_zeros = skip_padding_zeros
         self.voxel_branch = VoxelBranch(in_channels, out_channels)
         self.point_branch = KPConvBranch(
-            in_channels, out_channels, geometry, radius, num_kernel_points, max_neighbors, sigma, kpconv_form
+            in_channels, out_channels, geometry, radius, num_kernel_points, max_neighbors, sigma
         )
 
     def forward(self, grid: SparseGrid) -> SparseGrid:

@@ -20,17 +20,10 @@ Two forms of the same operator:
       out(q) = sum_d W'_d^T f(q + d),     W'_d = sum_k h_dk W_k,
 
   a sparse convolution over the disc whose O offset weights are spanned by the K kernel-point
-  weights (:func:`~radet.modules.sparse_conv.rulebook_conv`), exactly the formula above. That is
-  the "disc" form: pairs x C_in x C_out multiply-adds. The "kernel" form evaluates the same sum in
-  KPConv's own order,
-
-      out(q) = sum_k W_k^T g_k(q),     g_k(q) = sum_d h_dk f(q + d),
-
-  the influence-weighted sums [M, K, C_in] first (each offset touches only the kernel points within
-  sigma of it: about 3 of 15), then one [M, K C_in] x [K C_in, C_out] GEMM: entries x C_in +
-  M x K x C_in x C_out multiply-adds, where entries = the (pair, kernel point) terms with a non-zero
-  influence. Which is cheaper depends on the neighbourhood size and C_out; ``form="auto"`` picks per
-  call from the two counts (:func:`kpconv_form_costs`).
+  weights (:func:`~radet.modules.sparse_conv.rulebook_conv`), exactly the formula above: pairs x C_in x
+  C_out multiply-adds. (KPConv's own order, the influence-weighted sums [M, K, C_in] first and then one
+  GEMM, was a second form until 2026-12-22: on the CPU it was 1.4-2.3x slower at every layer measured,
+  docs/benchmarks.md; git history keeps it.)
 """
 
 from __future__ import annotations
@@ -38,7 +31,6 @@ from __future__ import annotations
 import functools
 import logging
 import math
-import warnings
 from typing import NamedTuple
 
 import numpy as np
@@ -51,34 +43,26 @@ from radet.modules.neighbors import RadiusPairs, radius_neighbors, radius_pairs
 from radet.modules.rulebook import (
     RuleBook,
     TableRuleBook,
-    counts_of,
     disc_offset_list,
     lookup_sorted,
     neighbor_table,
     offset_rulebook,
-    segment_ids,
 )
 from radet.modules.sparse_conv import rulebook_conv, rulebook_into
 from radet.modules.sparse_grid import BEVGrid, SparseGrid
 
 __all__ = [
-    "KPCONV_FORMS",
     "KPConv",
     "SIGMA_RADIUS_RATIO",
     "NeighborhoodCounts",
     "SparseKPConv",
     "influence_table",
     "kernel_points",
-    "kpconv_form_costs",
     "radius_neighbors",
     "radius_pairs",
 ]
 
 log = logging.getLogger(__name__)
-
-# The kernel form's sums are a CSR product: torch marks the CSR layout "beta" with a warning at first
-# use; the products it does here are tested against brute force (tests/modules/test_kpconv.py).
-warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta", category=UserWarning)
 
 # Mean distance of the non-centre kernel points from the centre, as a fraction of the radius (the
 # outer points sit at about 0.8 r, so that their influence still covers the rim of the disc).
@@ -91,13 +75,6 @@ SIGMA_RADIUS_RATIO = 1.2 / 2.5
 
 #: Elements of the [pairs, K, C_in] products KPConv forms at once (bounds its temporaries).
 _PAIR_CHUNK = 1 << 22
-
-#: The forms of :class:`SparseKPConv` (module docstring).
-KPCONV_FORMS = ("auto", "disc", "kernel")
-
-#: What one influence-weighted term of the kernel form (a gathered element scaled and added into
-#: [M, K, C_in]: memory-bound) costs in multiply-adds of a GEMM, for ``form="auto"``'s comparison.
-KERNEL_TERM_COST = 4.0
 
 
 @functools.lru_cache(maxsize=32)
@@ -346,103 +323,6 @@ class KPConv(nn.Module):
         )
 
 
-class KernelTerms(NamedTuple):
-    """The kernel form's terms over one rule book (:class:`SparseKPConv`) as a sparse matrix A
-    [R, M_in], R = M_out * K (row = output site * K + kernel point): the influence-weighted sums are
-    A @ f, their gradient A^T @ grad. Term t of A (CSR order) holds influence ``entry[t]`` of the
-    layer's non-zero h_dk at column ``col[t]`` (input site); the ``*_t`` fields are A^T's CSR.
-
-    Attributes:
-        crow: [R + 1] int64; col: [T] int64; entry: [T] int64 (A, CSR).
-        crow_t: [M_in + 1] int64; col_t: [T] int64; entry_t: [T] int64 (A^T, CSR).
-        num_rows: R; num_inputs: M_in.
-    """
-
-    crow: Tensor
-    col: Tensor
-    entry: Tensor
-    crow_t: Tensor
-    col_t: Tensor
-    entry_t: Tensor
-    num_rows: int
-    num_inputs: int
-
-    @property
-    def num_terms(self) -> int:
-        return self.col.numel()
-
-
-def _csr_order(rows: Tensor, cols: Tensor, num_rows: int, num_cols: int) -> tuple[Tensor, Tensor]:
-    """(the permutation sorting the (row, col) terms row-major, the CSR row pointer [num_rows + 1])."""
-    order = torch.argsort(rows * num_cols + cols)
-    return order, torch.cumsum(counts_of(rows + 1, num_rows + 1), 0)
-
-
-def kpconv_form_costs(
-    num_pairs: int,
-    num_terms: int,
-    num_outputs: int,
-    num_offsets: int,
-    num_kernel_points: int,
-    c_in: int,
-    c_out: int,
-    term_cost: float = 1.0,
-) -> dict[str, float]:
-    """Multiply-adds of one SparseKPConv call in each form (module docstring).
-
-    disc: pairs x C_in x C_out, plus forming W'_d = sum_k h_dk W_k (O' x K x C_in x C_out).
-    kernel: terms x C_in (the influence-weighted sums, each counted ``term_cost`` multiply-adds), plus
-    M_out x K C_in x C_out (one GEMM).
-    """
-    k = num_kernel_points
-    return {
-        "disc": num_pairs * c_in * c_out + num_offsets * k * c_in * c_out,
-        "kernel": term_cost * num_terms * c_in + num_outputs * k * c_in * c_out,
-    }
-
-
-class _InfluenceSums(torch.autograd.Function):
-    """The influence-weighted sums A @ f [R, C_in] of :class:`KernelTerms` A, in at least float32, a
-    sparse-dense product (CSR: no scatter, no atomics).
-
-    Linear in the features, so the backward keeps none of them: grad_f = A^T @ grad_sums. No double
-    backward.
-    """
-
-    @staticmethod
-    def forward(ctx, features: Tensor, terms: KernelTerms, values: Tensor) -> Tensor:  # type: ignore[override]
-        accumulate = torch.promote_types(features.dtype, torch.float32)
-        values = values.to(accumulate)
-        ctx.terms, ctx.values, ctx.dtype = terms, values, features.dtype
-        if terms.num_terms == 0:
-            return features.new_zeros((terms.num_rows, features.shape[1]), dtype=accumulate)
-        matrix = torch.sparse_csr_tensor(
-            terms.crow,
-            terms.col,
-            values[terms.entry],
-            (terms.num_rows, terms.num_inputs),
-            check_invariants=False,
-        )
-        with torch.autocast(features.device.type, enabled=False):  # sums in float32 (or float64)
-            return matrix @ features.to(accumulate)
-
-    @staticmethod
-    def backward(ctx, grad_sums: Tensor) -> tuple[Tensor | None, None, None]:  # type: ignore[override]
-        if not ctx.needs_input_grad[0]:
-            return None, None, None
-        terms: KernelTerms = ctx.terms
-        if terms.num_terms == 0:
-            return grad_sums.new_zeros((terms.num_inputs, grad_sums.shape[1]), dtype=ctx.dtype), None, None
-        transposed = torch.sparse_csr_tensor(
-            terms.crow_t,
-            terms.col_t,
-            ctx.values[terms.entry_t],
-            (terms.num_inputs, terms.num_rows),
-            check_invariants=False,
-        )
-        return (transposed @ grad_sums.to(ctx.values.dtype).contiguous()).to(ctx.dtype), None, None
-
-
 class SparseKPConv(KPConv):
     """KPConv over a sparse grid: queries = supports = the active cells' centres (metres).
 
@@ -458,43 +338,24 @@ class SparseKPConv(KPConv):
     influence table is computed in float64 from the ``kernel_points`` buffer, once per cell size, and
     kept in the weight's dtype.
 
-    Forms (``form``, module docstring; the same values up to rounding):
-
-    - "disc": the offset weights W'_d = sum_k h_dk W_k are formed in the weight's dtype (float32
-      under mixed precision: autocast is off for that product), and the convolution over the disc is
-      :func:`~radet.modules.sparse_conv.rulebook_conv` (products in autocast's dtype, sums in float32).
-      Its backward keeps the features and W' only.
-    - "kernel": the influence-weighted sums [M_out, K C_in] as one CSR product in at least float32
-      (:class:`KernelTerms`), then one GEMM in autocast's dtype. Its backward keeps those sums.
-    - "auto": per call, the form with the lower cost: the disc form's multiply-adds against the
-      kernel form's, whose gathered terms count :data:`KERNEL_TERM_COST` each
-      (:func:`kpconv_form_costs`). ``last_form`` says which ran. The model leaves out the kernel
-      form's build (its sparse matrix, per structure): on the CPU it picks the kernel form for the
-      second KPConv of DPVC blocks 0 and 1, where that is measured 1.8-2.3x slower.
-
-    The default is "disc": on the CPU the kernel form's fewer multiply-adds do not make it faster
-    (docs/benchmarks.md, "KPConv in kernel-point form": building its sparse matrix for every new
-    structure costs more than the GEMMs it saves, and its sums are memory-bound); "kernel" and "auto"
-    are there to measure it elsewhere (a GPU).
+    The offset weights W'_d = sum_k h_dk W_k are formed in the weight's dtype (float32 under mixed
+    precision: autocast is off for that product), and the convolution over the disc is
+    :func:`~radet.modules.sparse_conv.rulebook_conv` (products in autocast's dtype, sums in float32). Its
+    backward keeps the features and W' only.
     """
 
-    def __init__(self, *args, form: str = "disc", **kwargs) -> None:
+    def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        if form not in KPCONV_FORMS:
-            raise ValueError(f"SparseKPConv: form must be one of {'|'.join(KPCONV_FORMS)}, got {form!r}")
-        self.form = form
-        self.last_form: str | None = None
         # A host copy of the kernel points (made here and at load_state_dict, never in a forward): the
         # influence tables are host work, and reading the buffer back from a GPU would be a sync.
         self._host_kernel = self.kernel_points.detach().double().numpy().copy()
-        self._tables: dict[tuple, tuple[list[int], Tensor, tuple[tuple[int, int], ...], Tensor, Tensor]] = {}
+        self._tables: dict[tuple, tuple[list[int], Tensor]] = {}
 
     def _influence_memo(
         self, spacing: float, device: torch.device, dtype: torch.dtype
-    ) -> tuple[list[int], Tensor, tuple[tuple[int, int], ...], Tensor, Tensor]:
-        """(rows, table [O', K], the non-zero (row, kernel point) entries grouped by kernel point, their
-        influences [E] and kernel points [E] int64 on ``device``), memoised (see :meth:`influences`); in
-        an export trace made afresh (constants of the traced graph, never kept beyond it)."""
+    ) -> tuple[list[int], Tensor]:
+        """(rows, table [O', K] on ``device``), memoised (see :meth:`influences`); in an export trace made
+        afresh (constants of the traced graph, never kept beyond it)."""
         traced = tracing()
         key = (spacing, device, dtype, None if traced else self.kernel_points.data_ptr())
         if traced or key not in self._tables:
@@ -504,16 +365,7 @@ class SparseKPConv(KPConv):
             distance = np.hypot(offsets[:, 0, None] - kernel_xy[:, 0], offsets[:, 1, None] - kernel_xy[:, 1])
             table = np.clip(1.0 - distance / self.sigma, 0.0, None)  # influence_table's h
             rows = np.flatnonzero(table.sum(1) > 0).tolist()
-            kept = table[rows]
-            kernel, row = np.nonzero(kept.T > 0)  # row-major over [K, O']: by kernel point
-            entries = tuple(zip(row.tolist(), kernel.tolist(), strict=True))
-            built = (
-                rows,
-                torch.from_numpy(kept).to(device=device, dtype=dtype),
-                entries,
-                torch.from_numpy(kept[row, kernel]).to(device=device, dtype=dtype),
-                torch.from_numpy(kernel.astype(np.int64)).to(device),
-            )
+            built = (rows, torch.from_numpy(table[rows]).to(device=device, dtype=dtype))
             if traced:
                 return built
             self._tables[key] = built
@@ -529,8 +381,7 @@ class SparseKPConv(KPConv):
         (DDP broadcasts the buffers, the same values, before every forward: each would cost a host
         sync); change the kernel points through ``load_state_dict``.
         """
-        rows, table, *_ = self._influence_memo(spacing, device, dtype)
-        return rows, table
+        return self._influence_memo(spacing, device, dtype)
 
     def _load_from_state_dict(self, *args, **kwargs) -> None:  # type: ignore[override]
         self._tables.clear()  # the kernel points may change
@@ -594,84 +445,12 @@ class SparseKPConv(KPConv):
 
         return rulebook_into(grid, target, ("kpconv-graph", pairs, self.radius, spacing, tuple(rows)), build)
 
-    def form_costs(
-        self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None, term_cost: float = 1.0
-    ) -> dict[str, float]:
-        """:func:`kpconv_form_costs` of a call on these structures (no host sync: counts are python ints)."""
-        spacing = geometry.cell_size * grid.stride
+    def macs(self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None) -> int:
+        """Multiply-adds of a call on these structures: pairs x C_in x C_out over the disc, plus forming
+        W'_d = sum_k h_dk W_k (O' x K x C_in x C_out)."""
         rulebook, _ = self.rulebook(grid, geometry, into)
-        _, _, entries, *_ = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
-        terms = sum(rulebook.counts[row] for row, _ in entries)
-        return kpconv_form_costs(
-            rulebook.num_pairs,
-            terms,
-            rulebook.num_outputs,
-            rulebook.kernel_volume,
-            self.num_kernel_points,
-            self.in_channels,
-            self.out_channels,
-            term_cost,
-        )
-
-    def choose_form(self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None) -> str:
-        """The form a call runs: ``form``, or for "auto" the cheaper by :meth:`form_costs` (class doc);
-        in graph mode the disc form over the neighbour table."""
-        if in_graph_mode():
-            return "disc"
-        if self.form != "auto":
-            return self.form
-        costs = self.form_costs(grid, geometry, into, KERNEL_TERM_COST)
-        return "kernel" if costs["kernel"] < costs["disc"] else "disc"
-
-    def kernel_terms(
-        self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None
-    ) -> KernelTerms:
-        """The kernel form's :class:`KernelTerms`, memoised in the grid's cache beside the rule book."""
-        target = grid if into is None else into
-        spacing = geometry.cell_size * grid.stride
-        rulebook, _ = self.rulebook(grid, geometry, into)
-        rows, _, entries, _, kernel = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
-        k = self.num_kernel_points
-
-        def build() -> KernelTerms:
-            # Term t of entry e (offset row, kernel point) is pair first_pair[e] + t - first_term[e]: the
-            # entries' bounds come from the rule book's counts (host ints) in one upload, and each term
-            # finds its entry by a search (no repeat_interleave: its repeats would be read back).
-            device = rulebook.in_index.device
-            starts = [0]
-            for n in rulebook.counts:
-                starts.append(starts[-1] + n)
-            term_end, total = [], 0
-            for row, _ in entries:
-                total += rulebook.counts[row]
-                term_end.append(total)
-            bounds = torch.tensor(
-                [*term_end, *(starts[row] for row, _ in entries)], dtype=torch.int64, device=device
-            )
-            term_end_t, first_pair = bounds[: len(entries)], bounds[len(entries) :]
-            first_term = torch.cat([term_end_t.new_zeros(1), term_end_t[:-1]])
-            term = torch.arange(total, device=device)
-            entry = segment_ids(term_end_t, total)
-            pair = first_pair[entry] + term - first_term[entry]
-            rows = rulebook.out_index[pair] * k + kernel[entry]
-            inputs = rulebook.in_index[pair]
-            num_rows, num_inputs = rulebook.num_outputs * k, rulebook.num_inputs
-            order, crow = _csr_order(rows, inputs, num_rows, num_inputs)
-            order_t, crow_t = _csr_order(inputs, rows, num_inputs, num_rows)
-            return KernelTerms(
-                crow, inputs[order], entry[order], crow_t, rows[order_t], entry[order_t], num_rows, num_inputs
-            )
-
-        key = ("kpconv-kernel", self.radius, spacing, self.max_neighbors, tuple(rows), entries, k)
-        return rulebook_into(grid, target, key, build)
-
-    def _kernel_form(self, features: Tensor, terms: KernelTerms, values: Tensor, num_outputs: int) -> Tensor:
-        """[M_out, C_out] = sum_k W_k^T (sum of the terms of kernel point k) (class docstring)."""
-        k, c = self.num_kernel_points, self.in_channels
-        weighted = _InfluenceSums.apply(features, terms, values)
-        return weighted.view(num_outputs, k * c).to(features.dtype) @ self.weight.reshape(
-            k * c, self.out_channels
-        )
+        c_in, c_out = self.in_channels, self.out_channels
+        return (rulebook.num_pairs + rulebook.kernel_volume * self.num_kernel_points) * c_in * c_out
 
     def forward(  # type: ignore[override]
         self, grid: SparseGrid, geometry: BEVGrid, into: SparseGrid | None = None
@@ -684,17 +463,9 @@ class SparseKPConv(KPConv):
         self.last_neighborhood = None if tracing() else counts  # no traced tensors kept
         if counts is not None:
             self._report_truncation(counts, f"SparseKPConv(r={self.radius:g} m, cells of {spacing:g} m)")
-        rows, h, _, values, _ = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
-        form = self.choose_form(grid, geometry, into)
-        self.last_form = form
-        if form == "kernel":
-            terms = self.kernel_terms(grid, geometry, into)
-            return target.replace_features(self._kernel_form(grid.features, terms, values, target.num_sites))
+        rows, h = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
         with torch.autocast(grid.features.device.type, enabled=False):  # W' in the weight's dtype
             weight = (h @ self.weight.reshape(self.num_kernel_points, -1)).view(
                 len(rows), self.in_channels, self.out_channels
             )
         return target.replace_features(rulebook_conv(grid.features, weight, rulebook))
-
-    def extra_repr(self) -> str:
-        return super().extra_repr() + f", form={self.form}"
