@@ -36,7 +36,7 @@ import os
 import shutil
 import time
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -70,7 +70,10 @@ __all__ = [
 ]
 
 #: Artifact formats ``format=`` takes (docs/export.md: what blocks AOTInductor and ONNX).
-ARTIFACT_FORMATS = ("pt2",)
+ARTIFACT_FORMATS = ("pt2", "aoti")
+#: The AOTInductor package's metadata keys (``AOTIModelPackageLoader::get_metadata`` in C++): the whole
+#: description, and the number of point columns a frame file has (examples/cpp reads it).
+AOTI_META_KEY, AOTI_COLUMNS_KEY = "radet.json", "radet.num_point_features"
 #: Format version of the ``radet.json`` description an artifact carries.
 META_VERSION = 2  # 2: ``op_library`` (the native ops' library the artifact needs, or absent)
 #: Tolerance of the parity check: |artifact - eager| <= RTOL * (|eager| + max |eager| of the output).
@@ -212,12 +215,19 @@ def _meta(detector: Detector, module: ExportableDetector, max_points: int, fmt: 
 
 def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     """An artifact's ``radet.json`` description, read from the archive without loading the program (which
-    needs the op library first, when the description names one)."""
+    needs the op library first, when the description names one): the ``extra/radet.json`` of a ``pt2``
+    ExportedProgram, or the metadata of an ``aoti`` package."""
     with zipfile.ZipFile(path) as archive:
-        names = [n for n in archive.namelist() if n.endswith("/extra/radet.json")]
-        if not names:
-            raise ConfigError(f"{path}: not a radet artifact (no extra/radet.json in the archive)")
-        return json.loads(archive.read(names[0]))
+        names = archive.namelist()
+        extra = [n for n in names if n.endswith("/extra/radet.json")]
+        if extra:
+            return json.loads(archive.read(extra[0]))
+        for name in names:
+            if name.endswith("_metadata.json") and "/aotinductor/" in name:
+                metadata = json.loads(archive.read(name))
+                if AOTI_META_KEY in metadata:
+                    return json.loads(metadata[AOTI_META_KEY])
+    raise ConfigError(f"{path}: not a radet artifact (no radet.json description in the archive)")
 
 
 def load_op_library(path: str | os.PathLike, meta: dict[str, Any]) -> None:
@@ -234,10 +244,14 @@ def load_op_library(path: str | os.PathLike, meta: dict[str, Any]) -> None:
     torch.ops.load_library(str(file))
 
 
-def load_artifact(path: str | os.PathLike) -> torch.nn.Module:
-    """The module of a ``.pt2`` artifact, as a user without radet loads it: the op library its description
-    names (:func:`load_op_library`), then ``torch.export.load(path).module()``."""
-    load_op_library(path, read_meta(path))
+def load_artifact(path: str | os.PathLike) -> Callable[..., Sequence[torch.Tensor]]:
+    """The callable of an artifact (``points -> outputs``), as a user without radet loads it: the op library
+    its description names (:func:`load_op_library`), then ``torch.export.load(path).module()`` (``pt2``)
+    or ``torch._inductor.aoti_load_package(path)`` (``aoti``)."""
+    meta = read_meta(path)
+    load_op_library(path, meta)
+    if meta.get("format") == "aoti":
+        return torch._inductor.aoti_load_package(str(path))
     return torch.export.load(path).module()
 
 
@@ -310,7 +324,14 @@ def export_detector(
             "sha256": hashlib.sha256(partial_library.read_bytes()).hexdigest(),
             "torch_version": torch.__version__,
         }
-    torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
+    if fmt == "aoti":  # compiled to C++ (minutes); the description as the package's metadata
+        metadata = {AOTI_META_KEY: json.dumps(meta), AOTI_COLUMNS_KEY: str(len(meta["point_features"]))}
+        partial.unlink(missing_ok=True)
+        torch._inductor.aoti_compile_and_package(
+            program, package_path=str(partial), inductor_configs={"aot_inductor.metadata": metadata}
+        )
+    else:
+        torch.export.save(program, partial, extra_files={"radet.json": json.dumps(meta)})
     save_seconds = time.perf_counter() - started - trace_seconds
     report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": save_seconds, "checked_frames": [],
                               "native_ops": ops}  # fmt: skip
@@ -350,10 +371,12 @@ def export_detector(
     return report
 
 
-def _load_partial(partial: Path, library: Path | None) -> torch.nn.Module:
-    """The not yet renamed artifact's module (its library, when it has one, is radet's own build here)."""
+def _load_partial(partial: Path, library: Path | None) -> Callable[..., Sequence[torch.Tensor]]:
+    """The not yet renamed artifact's callable (its library, when it has one, is radet's own build here)."""
     if library is not None:
         load_op_library(partial, {"op_library": {"file": library.name, "ops": list(native.OPS)}})
+    if read_meta(partial)["format"] == "aoti":
+        return torch._inductor.aoti_load_package(str(partial))
     return torch.export.load(partial).module()
 
 

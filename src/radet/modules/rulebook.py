@@ -256,11 +256,11 @@ class RuleBook:
         valid_t = (neighbors < num_inputs).t()  # [K, M_out]; nonzero() is row-major -> grouped by k
         k_idx, out_index = valid_t.nonzero(as_tuple=True)
         in_index = neighbors[out_index, k_idx]
-        counts = torch.bincount(k_idx, minlength=neighbors.shape[1]).tolist()
+        counts = counts_of(k_idx, neighbors.shape[1])
         return RuleBook(
             in_index,
             out_index,
-            tuple(counts),
+            counts if tracing() else tuple(counts.tolist()),  # a traced graph passes the tensor on, unread
             num_inputs,
             neighbors.shape[0],
             identity_offset,

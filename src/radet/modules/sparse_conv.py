@@ -401,17 +401,20 @@ class SparseConv2d(_ConvBase):
         """(output coords, rule book, output cache), memoised on the input structure."""
 
         graph = in_graph_mode()
+        pairs = native.rulebook_native(grid.coords)
 
         def build() -> tuple[Tensor, RuleBook | TableRuleBook, RuleBookCache]:
             if graph:
                 coords, rb = strided_table(
                     grid.coords, grid.spatial_shape, self.kernel_size, self.stride, grid.batch_size
                 )
+                if pairs:  # the native convolution skips the table's empty slots
+                    rb = RuleBook.from_neighbors(rb.neighbors, rb.num_inputs)
             else:
                 coords, rb = strided_rulebook(grid.coords, grid.spatial_shape, self.kernel_size, self.stride)
             return coords, rb, RuleBookCache()
 
-        return grid.cache.get(grid.coords, ("strided", self.kernel_size, self.stride, graph), build)
+        return grid.cache.get(grid.coords, ("strided", self.kernel_size, self.stride, graph, pairs), build)
 
     def forward(self, grid: SparseGrid) -> SparseGrid:
         """grid: [M, C_in] on (H, W) -> new structure [M_out, C_out] on (ceil(H/s), ceil(W/s))."""
