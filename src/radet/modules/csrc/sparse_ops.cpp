@@ -20,6 +20,7 @@
 
 #include <ATen/ATen.h>
 #include <ATen/Parallel.h>
+#include <ATen/core/LegacyTypeDispatch.h>
 #include <torch/library.h>
 
 #include <algorithm>
@@ -101,6 +102,9 @@ at::Tensor pairs_conv_forward(const at::Tensor& features_in, const at::Tensor& w
                               const at::Tensor& in_index_in, const at::Tensor& out_index_in,
                               const at::Tensor& counts_in, int64_t num_outputs, int64_t centre,
                               const c10::optional<at::Tensor>& bias) {
+  // The at:: calls below are this kernel's own arithmetic, not autograd's: an exported program calls the op
+  // with its parameters (which require grad) outside no_grad, and at::mm_out refuses those under autograd.
+  at::AutoDispatchBelowADInplaceOrView below_autograd;
   const auto counts = host_counts(counts_in);
   check_inputs(features_in, weight_in, in_index_in, out_index_in, counts, centre);
   const auto features = features_in.contiguous();
@@ -146,6 +150,7 @@ std::tuple<at::Tensor, at::Tensor> pairs_conv_backward(const at::Tensor& grad_ou
                                                        const at::Tensor& weight_in, const at::Tensor& in_index_in,
                                                        const at::Tensor& out_index_in, const at::Tensor& counts_in,
                                                        int64_t centre, bool need_features, bool need_weight) {
+  at::AutoDispatchBelowADInplaceOrView below_autograd;  // as in pairs_conv_forward
   const auto counts = host_counts(counts_in);
   check_inputs(features_in, weight_in, in_index_in, out_index_in, counts, centre);
   const auto grad_out = grad_out_in.contiguous();
