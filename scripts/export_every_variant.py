@@ -1,12 +1,12 @@
 """Export every ``model=`` choice with ``radet.export``'s check (docs/export.md's "Formats" table).
 
-    python scripts/export_every_variant.py [OUT_DIR] [--ops native torch]
+    python scripts/export_every_variant.py [OUT_DIR] [--ops native torch] [--format pt2|aoti] [--variants V..]
 
 Each variant is built with seeded random weights and spread heat-maps (as ``radet.bench export`` does, so
 decoding has boxes), exported to ``OUT_DIR/<variant>-<ops>.pt2`` (default: a temporary folder) with radet's
 native ops as nodes of the graph (``native``) and with the torch forms only (``torch``: ``native_ops=false``),
-and checked against eager radet on the probe frames of 0, 1 and 300 points. Prints one line per export;
-exits 1 if any fails.
+and checked against eager radet on the probe frames of 0, 1 and 300 points; ``--format aoti`` compiles each
+into an AOTInductor package instead (minutes each). Prints one line per export; exits 1 if any fails.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from radet.bench.export import random_detector
-from radet.export import export_detector
+from radet.export import ARTIFACT_FORMATS, export_detector
 from radet.variants import model_choices
 
 
@@ -25,16 +25,19 @@ def main() -> int:
     parser = argparse.ArgumentParser(prog="python scripts/export_every_variant.py", description=__doc__)
     parser.add_argument("out", nargs="?", type=Path, default=None, help="folder of the artifacts")
     parser.add_argument("--ops", nargs="+", choices=["native", "torch"], default=["native", "torch"])
+    parser.add_argument("--format", choices=list(ARTIFACT_FORMATS), default="pt2")
+    parser.add_argument("--variants", nargs="+", choices=model_choices(), default=model_choices())
     args = parser.parse_args()
     out = args.out or Path(tempfile.mkdtemp(prefix="radet-export-"))
     failed = 0
-    for variant in model_choices():
+    for variant in args.variants:
         for ops in args.ops:
             started = time.perf_counter()
             try:
                 report = export_detector(
                     random_detector(variant),
                     out / f"{variant}-{ops}.pt2",
+                    args.format,
                     check=True,
                     native_ops=ops == "native",
                 )

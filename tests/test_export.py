@@ -146,7 +146,7 @@ def test_the_export_command_writes_a_checked_artifact_and_refuses_bad_settings(
         json.loads(extra["radet.json"])["frame_settings"]["nsweeps"]
         == Detector.from_checkpoint(smoke_run["checkpoint"]).settings.nsweeps
     )
-    with pytest.raises(ConfigError, match=r"format=onnx is not one of \['pt2'\]"):
+    with pytest.raises(ConfigError, match=r"format=onnx is not one of \['pt2', 'aoti'\]"):
         radet.export.export(config("format=onnx", f"out={tmp_path / 'x.pt2'}"))
     assert not (tmp_path / "x.pt2").exists()
     overrides = ["model=spp_dpvcn", "model.backbone.block.max_neighbors=8", "paths.data_dir=/nonexistent"]

@@ -250,3 +250,23 @@ def test_baseline_form_times_both_forms_of_the_pairs_convolution(
     assert re.search(r"^spp_sscn \[torch\]\s+\d", report, re.MULTILINE), report
     assert re.search(rf"^ratio spp_sscn / spp_sscn \[torch\]: latency {NUMBER}, fwd {NUMBER}$", report, re.M)
     assert native.enabled()  # the pinned rows left the global choice as it was
+
+
+def test_a_checkpoint_is_timed_with_its_trained_weights(
+    smoke_run: dict, tiny_root: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from radet.inference import Detector
+
+    ckpt = smoke_run["checkpoint"]
+    argv = ["--root", str(tiny_root), "--samples", "1", "--repeats", "1", "--warmup", "0", "--threads", "1"]
+    argv += ["--no-roofline", "--no-neighbors", "--profile", "none", "--memory-frames", "0"]
+    assert main([*argv, "--ckpt", str(ckpt)]) == 0
+    report = capsys.readouterr().out
+    assert f"the weights of ['{ckpt}']" in report and "random weights" not in report
+    net = Detector.from_checkpoint(ckpt).net
+    row = re.search(rf"^{net.name}\s+(.+)$", report, re.MULTILINE)
+    assert row, report
+    assert int(_numbers(row.group(1))[0]) == sum(p.numel() for p in net.parameters())  # its parameters
+    with pytest.raises(SystemExit):
+        main([*argv, "--ckpt", str(ckpt), "--overrides", "model.head.top_k=10"])
+    assert "--ckpt times the checkpoints as trained" in capsys.readouterr().err

@@ -38,6 +38,9 @@ number within the radius and the share of truncated neighbourhoods (0 unless ``m
 set). The first KPConv of a DPVC block reads only the sites active before voxel padding, so its
 counts are those.
 
+``--ckpt PATH [PATH ...]`` times checkpoints' models (trained weights, named by their variant) instead of
+``--variants``' random ones, e.g. the share of decoding at a trained model's candidates.
+
 ``--baseline-overrides O [O ...]`` (label ``--baseline-label``) also builds every variant with
 those Hydra overrides and times both in the same interleaved passes: the table gets a row
 ``<variant> [<label>]`` each, and the after / before latency ratio is printed per variant. E.g.
@@ -60,6 +63,7 @@ import math
 import statistics
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import torch
 
@@ -159,7 +163,14 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
         frames = load_frames(
             root, args.version, args.split, args.samples, device, work / "cache", args.overrides
         )
-    models = {v: build_model(v, args.overrides, device, args.seed) for v in args.variants}
+    if args.ckpt:  # trained weights: each checkpoint's model, named by its variant
+        from radet.inference import Detector
+
+        nets = [Detector.from_checkpoint(path, device=device).net for path in args.ckpt]
+        models = {net.name: net.eval() for net in nets}
+        args.variants = list(models)
+    else:
+        models = {v: build_model(v, args.overrides, device, args.seed) for v in args.variants}
     baseline = bool(args.baseline_overrides) or args.baseline_form is not None
     if baseline:
         for v in args.variants:
@@ -173,7 +184,12 @@ def run(args: argparse.Namespace) -> dict[str, VariantStats]:
         f"batch 1, {statistics.fmean(f.num_points for f in frames):.1f} points/frame; {args.warmup} warm-up "
         f"frames per variant, {args.repeats} repeats (variants interleaved per pass); paper configs"
         + (f" with overrides {list(args.overrides)}" if args.overrides else "")
-        + f"; eval, no_grad, random weights (seed {args.seed}); pairs convolution in its "
+        + (
+            f"; eval, no_grad, the weights of {[str(p) for p in args.ckpt]}"
+            if args.ckpt
+            else f"; eval, no_grad, random weights (seed {args.seed})"
+        )
+        + "; pairs convolution in its "
         + ("native" if native.enabled() else "torch")
         + " form"
         + (f" ([{args.baseline_label}]: {args.baseline_form} form)" if args.baseline_form else "")
@@ -251,9 +267,23 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
         "in the same passes (with --baseline-overrides: both apply to the baseline rows)",
     )
     parser.add_argument("--baseline-label", default="baseline", help="label of the baseline rows")
+    parser.add_argument(
+        "--ckpt",
+        nargs="+",
+        type=Path,
+        default=[],
+        help="time these checkpoints' models instead of --variants",
+    )
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error("--repeats must be >= 1")
+    if args.ckpt and (args.baseline_overrides or args.baseline_form or args.overrides):
+        parser.error(
+            "--ckpt times the checkpoints as trained: no --overrides, --baseline-overrides or --baseline-form"
+        )
+    missing = [str(p) for p in args.ckpt if not p.is_file()]
+    if missing:
+        parser.error(f"--ckpt: no such file {missing[0]}")
     unknown = sorted(set(args.profile + args.roofline_layers) - {*model_choices(), "dpvcn", "all", "none"})
     if unknown:
         parser.error(

@@ -6,8 +6,10 @@ graph cannot hold such reads: every one is a data-dependent size, and a Python b
 trace. In graph mode each op takes a form whose only data-dependent sizes are the numbers of sites and
 points (the outputs of ``unique`` and ``nonzero``), and never branches on them:
 
-- rule books are neighbour tables ``[M_out, K]`` (a shadow row where no input is), and a sparse
-  convolution is one gather and one GEMM over all offsets (:class:`~radet.modules.rulebook.TableRuleBook`);
+- rule books and convolutions on the CPU take radet's native ops, whose pair counts stay a tensor
+  (:mod:`radet.modules.native`: the exported graph holds each op as a node); without them (CUDA,
+  ``RADET_NATIVE=0``) rule books are neighbour tables ``[M_out, K]`` (a shadow row where no input is), and a
+  sparse convolution is one gather and one GEMM over all offsets (:class:`~radet.modules.rulebook.TableRuleBook`);
 - input checks become asserts inside the graph (:func:`check`);
 - loops over chunks of pairs run as one chunk.
 
