@@ -8,8 +8,9 @@ points (the outputs of ``unique`` and ``nonzero``), and never branches on them:
 
 - rule books and convolutions on the CPU take radet's native ops, whose pair counts stay a tensor
   (:mod:`radet.modules.native`: the exported graph holds each op as a node); without them (CUDA,
-  ``RADET_NATIVE=0``) rule books are neighbour tables ``[M_out, K]`` (a shadow row where no input is), and a
-  sparse convolution is one gather and one GEMM over all offsets (:class:`~radet.modules.rulebook.TableRuleBook`);
+  ``RADET_NATIVE=0``) rule books are neighbour tables ``[M_out, K]`` (a shadow row where no input is), and
+  a sparse convolution is one gather and one GEMM over all offsets
+  (:class:`~radet.modules.rulebook.TableRuleBook`);
 - input checks become asserts inside the graph (:func:`check`);
 - loops over chunks of pairs run as one chunk.
 
