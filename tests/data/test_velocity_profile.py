@@ -92,6 +92,28 @@ def test_one_return_gives_its_radial_velocity_and_no_return_keeps_the_box_veloci
     np.testing.assert_array_equal(fit.velocity[1], [1.5, -0.5])
 
 
+def test_a_prior_keeps_what_the_returns_do_not_see():
+    """One return, a prior p: argmin (u . v - r)^2 + ridge |v - p|^2 = p + u (r - u . p) / (|u|^2 + ridge)
+    (closed form); no return: the prior; many azimuths with ridge 0: the exact motion, whatever the prior."""
+    sensor = (1.0, -1.0, 0.5)
+    rows = _returns((10.0, -1.0), (5.0, 2.0), [sensor], azimuth_count=1)
+    prior = np.array([[3.0, -1.0], [1.5, -0.5]])
+    boxes = np.vstack([_box(10.0, -1.0, velocity=prior[0]), _box(-30.0, 30.0, velocity=prior[1])])
+    unit = (rows[0, 0:3] - np.asarray(sensor)) / np.linalg.norm(rows[0, 0:3] - np.asarray(sensor))
+    u = unit[:2]
+    for ridge in (0.1, 2.0):
+        fit = fit_velocities(boxes, _columns(rows), VelocityProfileFit(ridge=ridge), prior=prior)
+        expected = prior[0] + u * (rows[0, 3] - u @ prior[0]) / (u @ u + ridge)
+        np.testing.assert_allclose(fit.velocity[0], expected, atol=1e-12)
+        np.testing.assert_array_equal(fit.velocity[1], prior[1])
+        assert fit.points.tolist() == [1, 0]
+    truth = np.array([6.0, -2.5])
+    sensors = [(3.4, 0.0, 0.6), (2.5, 0.9, 0.5), (2.5, -0.9, 0.5)]
+    many = _returns((20.0, 7.0), truth, sensors)
+    exact = fit_velocities(_box(20.0, 7.0), _columns(many), VelocityProfileFit(ridge=0.0), prior=[[9.0, 9.0]])
+    np.testing.assert_allclose(exact.velocity[0], truth, atol=1e-9)
+
+
 def test_old_sweeps_and_returns_outside_the_footprint_are_not_used():
     truth = np.array([2.0, 1.0])
     sensors = [(0.0, 0.0, 0.5), (0.0, 2.0, 0.5)]

@@ -84,7 +84,10 @@ class VelocityFit:
 
 
 def fit_velocities(
-    boxes: np.ndarray, columns: Mapping[str, np.ndarray], settings: VelocityProfileFit = DEFAULT_FIT
+    boxes: np.ndarray,
+    columns: Mapping[str, np.ndarray],
+    settings: VelocityProfileFit = DEFAULT_FIT,
+    prior: np.ndarray | None = None,
 ) -> VelocityFit:
     """The velocity-profile fit of each box from the returns inside its footprint (module docstring).
 
@@ -95,6 +98,10 @@ def fit_velocities(
             ``sensor_z`` may be absent: 0), reference frame; ``v_r`` the compensated radial velocity
             (m/s, + away from the sensor), ``dt`` the sweep's time lag (s).
         settings: :class:`VelocityProfileFit`.
+        prior: [K, 2] velocities (m/s) the ridge pulls each box's fit toward instead of zero, e.g. the
+            model's own: minimise sum_i (u_i . v - v_r,i)^2 + ridge |v - prior|^2. With one return the
+            radial component is then the measurement's and the tangential one the prior's; with none, the
+            prior. None: the reference fit (toward zero, and the minimum-norm solution for one return).
 
     Returns:
         a :class:`VelocityFit`.
@@ -133,7 +140,14 @@ def fit_velocities(
     determinant = a_xx * a_yy - a_xy**2
     velocity = boxes[:, 7:9].copy()
     fitted = points >= 1
-    solvable = (points >= 2) & (determinant > 1e-12 * np.maximum(a_xx + a_yy, 1e-12) ** 2)
+    well_posed = determinant > 1e-12 * np.maximum(a_xx + a_yy, 1e-12) ** 2
+    if prior is not None and settings.ridge > 0:  # the ridge toward the prior: every fitted box is solvable
+        prior = np.asarray(prior, dtype=np.float64).reshape(-1, 2)
+        b_x = b_x + settings.ridge * prior[:, 0]
+        b_y = b_y + settings.ridge * prior[:, 1]
+        solvable = fitted & well_posed
+    else:
+        solvable = (points >= 2) & well_posed
     velocity[solvable, 0] = (a_yy * b_x - a_xy * b_y)[solvable] / determinant[solvable]
     velocity[solvable, 1] = (a_xx * b_y - a_xy * b_x)[solvable] / determinant[solvable]
     # One return, or returns along one line of sight without a ridge: the minimum-norm solution, the
