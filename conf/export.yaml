@@ -9,7 +9,8 @@ defaults:
 task_name: export
 # A checkpoint of radet.train, e.g. logs/train/runs/<date>_<time>/checkpoints/last.ckpt (required).
 ckpt_path: ???
-# pt2: a torch.export ExportedProgram (torch.export.load). AOTInductor and ONNX do not work yet (docs/export.md).
+# pt2: a torch.export ExportedProgram (torch.export.load); aoti: an AOTInductor package (compiled, minutes), which
+# examples/cpp runs with no Python. ONNX does not work yet (docs/export.md).
 format: pt2
 # The artifact's path (null: <run folder>/<variant>.pt2).
 out: null
