@@ -24,8 +24,9 @@ Before the file is kept, the artifact is loaded back and run on probe frames (``
 outputs must equal the eager detector's (:func:`compare_outputs`) and its detections must be the same
 boxes; otherwise the run fails and no artifact is left. ``export.json`` in the run folder records the
 check and the file. ``format=aoti`` compiles the same program into an AOTInductor package instead (its
-description in the package's metadata), which examples/cpp runs with no Python (docs/export.md). ONNX does not
-work yet (docs/export.md, "Formats"): the torch forms use ``searchsorted``, the native ops have no ONNX kernels.
+description in the package's metadata), which examples/cpp runs with no Python (docs/export.md). ONNX does
+not work yet (docs/export.md, "Formats"): the torch forms use ``searchsorted``, the native ops have no ONNX
+kernels.
 """
 
 from __future__ import annotations
