@@ -314,6 +314,22 @@ def test_native_pairs_conv_refuses_indices_outside_the_features() -> None:
         rulebook_conv(features, weight, bad, algorithm="pairs")
 
 
+@needs_native
+def test_native_pairs_conv_takes_its_counts_as_an_int64_tensor_and_checks_them() -> None:
+    gen = torch.Generator().manual_seed(5)
+    rulebook = hand_rulebook(gen, 5, 5, [5, 3], centre=0)
+    features, weight = torch.randn(5, 2, dtype=F64), torch.randn(2, 2, 3, dtype=F64)
+    call = torch.ops.radet.pairs_conv_forward
+    args = (features, weight, rulebook.in_index, rulebook.out_index)
+    with native.use_native(False):  # the oracle: the torch loop over the same pairs
+        expected = rulebook_conv(features, weight, rulebook, algorithm="pairs")
+    torch.testing.assert_close(call(*args, torch.tensor(rulebook.counts), 5, 0, None), expected)
+    with pytest.raises(RuntimeError, match=r"counts must be an int64 CPU tensor \[K\]"):
+        call(*args, torch.tensor(rulebook.counts, dtype=torch.int32), 5, 0, None)
+    with pytest.raises(RuntimeError, match="9 pairs counted, 8 / 8 indices given"):
+        call(*args, torch.tensor([5, 4]), 5, 0, None)
+
+
 _NO_COMPILER_SCRIPT = """
 import warnings
 import torch
