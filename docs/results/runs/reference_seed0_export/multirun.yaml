@@ -1,0 +1,373 @@
+hydra:
+  run:
+    dir: ${paths.log_dir}/${task_name}/runs/${now:%Y-%m-%d}_${now:%H-%M-%S}
+  sweep:
+    dir: ${oc.env:RADET_OUTPUT_DIR,logs}/${task_name}/sweep
+    subdir: ${hydra:runtime.choices.model}_seed${seed}
+  launcher:
+    _target_: hydra._internal.core_plugins.basic_launcher.BasicLauncher
+  sweeper:
+    _target_: hydra._internal.core_plugins.basic_sweeper.BasicSweeper
+    max_batch_size: null
+    params:
+      seed: 0,1,2
+      model: ${radet.variants:all}
+  help:
+    app_name: ${hydra.job.name}
+    header: '${hydra.help.app_name} is powered by Hydra.
+
+      '
+    footer: 'Powered by Hydra (https://hydra.cc)
+
+      Use --hydra-help to view Hydra specific help
+
+      '
+    template: '${hydra.help.header}
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (group=option)
+
+
+      $APP_CONFIG_GROUPS
+
+
+      == Config ==
+
+      Override anything in the config (foo.bar=value)
+
+
+      $CONFIG
+
+
+      ${hydra.help.footer}
+
+      '
+  hydra_help:
+    template: 'Hydra (${hydra.runtime.version})
+
+      See https://hydra.cc for more info.
+
+
+      == Flags ==
+
+      $FLAGS_HELP
+
+
+      == Configuration groups ==
+
+      Compose your configuration from those groups (For example, append hydra/job_logging=disabled
+      to command line)
+
+
+      $HYDRA_CONFIG_GROUPS
+
+
+      Use ''--cfg hydra'' to Show the Hydra config.
+
+      '
+    hydra_help: ???
+  hydra_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][HYDRA] %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+    root:
+      level: INFO
+      handlers:
+      - console
+    loggers:
+      logging_example:
+        level: DEBUG
+    disable_existing_loggers: false
+  job_logging:
+    version: 1
+    formatters:
+      simple:
+        format: '[%(asctime)s][%(name)s][%(levelname)s] - %(message)s'
+    handlers:
+      console:
+        class: logging.StreamHandler
+        formatter: simple
+        stream: ext://sys.stdout
+      file:
+        class: logging.FileHandler
+        formatter: simple
+        filename: ${hydra.runtime.output_dir}/${hydra.job.name}.log
+    root:
+      level: INFO
+      handlers:
+      - console
+      - file
+    disable_existing_loggers: false
+  env: {}
+  mode: MULTIRUN
+  searchpath: []
+  callbacks:
+    job_status:
+      _target_: radet.lit.callbacks.JobStatusCallback
+  output_subdir: .hydra
+  overrides:
+    hydra:
+    - hydra.mode=MULTIRUN
+    task:
+    - experiment=reference_embedded
+    - seed=0
+    - model=spp_sscn
+  job:
+    name: train
+    chdir: false
+    override_dirname: experiment=reference_embedded,model=spp_sscn,seed=0
+    id: ???
+    num: ???
+    config_name: train
+    env_set: {}
+    env_copy: []
+    config:
+      override_dirname:
+        kv_sep: '='
+        item_sep: ','
+        exclude_keys: []
+  runtime:
+    version: 1.3.8
+    version_base: '1.3'
+    cwd: /work/main
+    config_sources:
+    - path: hydra.conf
+      schema: pkg
+      provider: hydra
+    - path: /work/main/conf
+      schema: file
+      provider: main
+    - path: ''
+      schema: structured
+      provider: schema
+    output_dir: ???
+    choices:
+      experiment: reference_embedded
+      schedule: synthetic
+      hydra: default
+      logger: tensorboard
+      callbacks: default
+      model: spp_sscn
+      model/head: center
+      model/backbone: sscn
+      model/renderer: spp
+      data: synthetic
+      trainer: default
+      paths: default
+      profile: synthetic
+      hydra/env: default
+      hydra/callbacks: null
+      hydra/job_logging: default
+      hydra/hydra_logging: default
+      hydra/hydra_help: default
+      hydra/help: default
+      hydra/sweeper: basic
+      hydra/launcher: basic
+      hydra/output: default
+  verbose: false
+task_name: reference_embedded
+seed: 0
+ckpt_path: null
+resume: true
+optimized_metric: val/car_AP_4.0
+grid:
+  _target_: radet.modules.sparse.BEVGrid
+  x_min: -60.0
+  x_max: 60.0
+  y_min: -60.0
+  y_max: 60.0
+  cell_size: 0.5
+module:
+  _target_: radet.lit.detector.RadarDetector
+  net: ${model}
+  optimizer:
+    _target_: torch.optim.AdamW
+    _partial_: true
+    lr: 0.001
+    weight_decay: 0.01
+  scheduler:
+    _target_: torch.optim.lr_scheduler.OneCycleLR
+    _partial_: true
+    max_lr: ${module.optimizer.lr}
+    pct_start: 0.4
+    div_factor: 10.0
+  nan_policy: stop
+  metric_ground_truth: tables
+paths:
+  root_dir: ${hydra:runtime.cwd}
+  data_dir: ${oc.env:RADET_DATA_DIR,${paths.root_dir}/data}
+  log_dir: ${oc.env:RADET_OUTPUT_DIR,${paths.root_dir}/logs}
+  output_dir: ${hydra:runtime.output_dir}
+trainer:
+  _target_: lightning.pytorch.Trainer
+  default_root_dir: ${paths.output_dir}
+  accelerator: auto
+  devices: 1
+  precision: 32
+  gradient_clip_val: 10.0
+  log_every_n_steps: 10
+  check_val_every_n_epoch: ${trainer.max_epochs}
+  num_sanity_val_steps: 0
+  deterministic: false
+  enable_model_summary: false
+  max_epochs: 2
+data:
+  _target_: radet.data.nuscenes.datamodule.NuScenesDataModule
+  root: ${paths.data_dir}/synthetic
+  version: v1.0-mini
+  train_split: mini_train
+  val_split: mini_train
+  test_split: null
+  nsweeps: 7
+  point_features:
+  - x
+  - 'y'
+  - v_r
+  - rcs
+  point_range:
+  - ${grid.x_min}
+  - ${grid.y_min}
+  - ${grid.x_max}
+  - ${grid.y_max}
+  state_filter: null
+  min_distance: 1.0
+  rcs_noise_std: 0.7
+  augment: null
+  num_workers: 0
+  pin_memory: false
+  persistent_workers: false
+  seed: ${seed}
+  cache_dir: null
+  on_bad_file: error
+  on_empty: keep
+  generate:
+    seed: 0
+    scenes: 10
+    duration: 20.0
+  val_root: ${paths.data_dir}/synthetic_holdout
+  val_generate:
+    seed: 1
+    scenes: 10
+    duration: 20.0
+  batch_size: 4
+model:
+  renderer:
+    _target_: radet.modules.renderers.SPP
+    point_features: ${data.point_features}
+    grid: ${grid}
+    out_channels: 32
+  backbone:
+    _target_: radet.modules.backbones.SparseEncoderFPN
+    _partial_: true
+    channels:
+    - 72
+    - 96
+    - 128
+    - 146
+    - 160
+    block:
+      _target_: radet.modules.backbones.SSCBlock
+      _partial_: true
+    fpn_channels: 128
+    fpn_layers: 2
+    first_block_stride: 1
+    out_strides:
+    - 2
+    - 4
+  head:
+    _target_: radet.modules.heads.SparseCenterHead
+    _partial_: true
+    class_names:
+    - car
+    - truck
+    - bus
+    - trailer
+    - construction_vehicle
+    - pedestrian
+    - motorcycle
+    - bicycle
+    - traffic_cone
+    - barrier
+    geometry: ${grid}
+    branches:
+      coarse:
+        stride: 4
+        classes:
+        - car
+        - truck
+        - bus
+        - trailer
+        - construction_vehicle
+        - barrier
+      fine:
+        stride: 2
+        classes:
+        - pedestrian
+        - motorcycle
+        - bicycle
+        - traffic_cone
+    hidden_channels: 64
+    heatmap_weight: 1.0
+    regression_weight: 0.25
+    code_weights:
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 1.0
+    - 0.2
+    - 0.2
+    score_threshold: 0.1
+    top_k: 500
+    nms_iou: 0.2
+    max_detections: 500
+    min_radius: 1
+    candidates: 4
+  _target_: radet.modules.detector.SparseRadarDetector
+  name: ${hydra:runtime.choices.model/renderer}_${hydra:runtime.choices.model/backbone}
+callbacks:
+  bev_plot:
+    _target_: radet.lit.callbacks.BEVPlotCallback
+    num_samples: 4
+    every_n_epochs: 1
+    score_threshold: 0.3
+  model_checkpoint:
+    _target_: lightning.pytorch.callbacks.ModelCheckpoint
+    dirpath: ${paths.output_dir}/checkpoints
+    filename: epoch_{epoch:03d}
+    monitor: val/car_AP_4.0
+    mode: max
+    save_last: true
+    auto_insert_metric_name: false
+  learning_rate_monitor:
+    _target_: lightning.pytorch.callbacks.LearningRateMonitor
+    logging_interval: step
+  progress_bar: null
+  model_summary:
+    _target_: radet.lit.callbacks.ModelSummary
+    max_depth: 1
+  velocity_references:
+    _target_: radet.lit.velocity_references.VelocityReferences
+    folder: ${paths.output_dir}
+    enabled: false
+    max_time_lag: 0.25
+    margin: 0.0
+    ridge: 0.1
+logger:
+  tensorboard:
+    _target_: lightning.pytorch.loggers.TensorBoardLogger
+    save_dir: ${paths.output_dir}/tensorboard
+    name: null
+    default_hp_metric: false
+fps_frames: 10
+test: false

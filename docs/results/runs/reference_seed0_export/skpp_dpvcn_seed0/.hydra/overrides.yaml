@@ -1,0 +1,3 @@
+- seed=0
+- model=skpp_dpvcn
+- experiment=reference_embedded

@@ -1,0 +1,3 @@
+- seed=0
+- model=skpp_sscn
+- experiment=reference_embedded

@@ -1,0 +1,3 @@
+- seed=0
+- model=spp_sscn
+- experiment=reference_embedded
