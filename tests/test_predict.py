@@ -220,6 +220,10 @@ def test_predict_on_raw_files_counts_bad_ones_and_a_silent_model_writes_empty_js
     (frames / "notes.txt").write_text("ignored")
     with pytest.raises(FrameError, match="c.bin: 12 bytes"):
         _predict(smoke_run, tmp_path / "strict", f"input={frames}", f"columns=[{','.join(layout)}]")
+    # a.npy and b.bin were predicted before c.bin failed: a failed run leaves none of its outputs
+    assert not [
+        p.name for p in (tmp_path / "strict").rglob("*") if p.suffix in (".json", ".png") or p.is_dir()
+    ]
     summary = _predict(
         smoke_run,
         tmp_path / "out",

@@ -15,7 +15,9 @@ Config: ``conf/predict.yaml``.
 Writes into the run folder (``logs/predict/runs/<date>_<time>``): ``predictions/<frame>.json`` per frame
 (boxes: center, size w/l/h, yaw, velocity, score, label, class_name), ``plots/<frame>.png`` with
 ``plot=true``, and ``summary.json`` (frames, boxes, skips, frames/s). Each file is written whole or not at
-all. A progress bar runs on stderr; frames/s are printed at the end (end to end, and the model alone).
+all, and the run's outputs only when the run succeeds (they are staged in ``.predict-partial/`` and moved
+into place at the end). A progress bar runs on stderr; frames/s are printed at the end (end to end, and
+the model alone).
 
 Bad input (an unreadable file, a column count that does not match ``columns``, an empty or non-finite
 frame, an unreadable radar file of a sample) ends the run with one line naming the file, or with
@@ -26,6 +28,8 @@ JSON with no boxes.
 from __future__ import annotations
 
 import logging
+import os
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -201,9 +205,35 @@ def predict(cfg: DictConfig) -> dict[str, Any]:
     )
     source = open_input(cfg, detector)
     run_dir = Path(cfg.paths.output_dir)
-    (run_dir / "predictions").mkdir(parents=True, exist_ok=True)
+    # The outputs go into a staging folder moved into place when every frame is done: a run that fails
+    # part-way leaves no predictions (only its log), never the first frames' as if they were the run's.
+    staging = run_dir / ".predict-partial"
+    shutil.rmtree(staging, ignore_errors=True)
+    (staging / "predictions").mkdir(parents=True)
     if cfg.plot:
-        (run_dir / "plots").mkdir(parents=True, exist_ok=True)
+        (staging / "plots").mkdir(parents=True)
+    try:
+        summary = _predict_frames(cfg, detector, source, staging)
+        for name in ("predictions", "plots"):
+            if (staging / name).is_dir():
+                shutil.rmtree(run_dir / name, ignore_errors=True)  # an earlier run's, in a reused folder
+                os.replace(staging / name, run_dir / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    write_metrics(run_dir / "summary.json", summary)
+    skipped = summary["skipped"]
+    skips = f", skipped {sum(skipped.values())} ({skipped})" if skipped else ""
+    rates = f"{summary['frames_per_second'] or 0:.1f} frames/s end to end, "
+    rates += f"{summary['model_frames_per_second'] or 0:.1f} frames/s model and decoding"
+    print(
+        f"{summary['frames']} frames, {summary['boxes']} boxes in {summary['seconds']:.2f} s: {rates} "
+        f"({detector.device}, {torch.get_num_threads()} threads){skips}; outputs in {run_dir}"
+    )
+    return summary
+
+
+def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, out: Path) -> dict[str, Any]:
+    """Every frame of ``source`` through ``detector``, the outputs into ``out``; returns the summary."""
     skipped: dict[str, int] = {}
     boxes = frames_done = 0
     model_seconds = 0.0
@@ -227,14 +257,14 @@ def predict(cfg: DictConfig) -> dict[str, Any]:
         model_seconds += time.perf_counter() - tic
         for (k, frame), detections in zip(batch, results, strict=True):
             write_metrics(
-                run_dir / "predictions" / f"{source.names[k]}.json",
+                out / "predictions" / f"{source.names[k]}.json",
                 _record(frame, detections, source, k, detector),
             )
             if cfg.plot:
                 _plot(
                     frame,
                     detections,
-                    run_dir / "plots" / f"{source.names[k]}.png",
+                    out / "plots" / f"{source.names[k]}.png",
                     detector,
                     float(cfg.plot_score_threshold),
                 )
@@ -273,13 +303,6 @@ def predict(cfg: DictConfig) -> dict[str, Any]:
         "device": str(detector.device),
         "threads": torch.get_num_threads(),
     }
-    write_metrics(run_dir / "summary.json", summary)
-    skips = f", skipped {sum(skipped.values())} ({skipped})" if skipped else ""
-    print(
-        f"{frames_done} frames, {boxes} boxes in {seconds:.2f} s: {summary['frames_per_second'] or 0:.1f} "
-        f"frames/s end to end, {summary['model_frames_per_second'] or 0:.1f} frames/s model and decoding "
-        f"({detector.device}, {torch.get_num_threads()} threads){skips}; outputs in {run_dir}"
-    )
     return summary
 
 
