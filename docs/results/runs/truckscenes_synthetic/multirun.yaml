@@ -386,6 +386,13 @@ callbacks:
   model_summary:
     _target_: radet.lit.callbacks.ModelSummary
     max_depth: 1
+  velocity_references:
+    _target_: radet.lit.velocity_references.VelocityReferences
+    folder: ${paths.output_dir}
+    enabled: false
+    max_time_lag: 0.25
+    margin: 0.0
+    ridge: 0.1
 logger:
   tensorboard:
     _target_: lightning.pytorch.loggers.TensorBoardLogger

@@ -1,0 +1,3 @@
+- seed=0
+- model=kppillarsbev
+- experiment=truckscenes_embedded
