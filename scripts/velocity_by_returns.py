@@ -50,22 +50,23 @@ def match(pred: np.ndarray, scores: np.ndarray, truth: np.ndarray, within: float
 def errors(
     detector: Detector, dataset: NuScenesRadarDataset, label: str, within: float, prior_ridges: list[float]
 ) -> dict[str, np.ndarray]:
-    """Per matched box: ``returns`` (the fit's), ``speed`` (true, m/s) and the errors ``model``, ``fit``,
-    ``zero`` and ``prior <R>`` (m/s)."""
+    """Per matched box: ``returns`` (the fit's), ``speed`` (true, m/s: also zero's error) and the errors
+    ``model``, ``fit`` and ``prior <R>`` (m/s). ``dataset`` reads the model's columns and the fit's."""
     want = detector.class_names.index(label)
-    keys = ("returns", "speed", "model", "fit", "zero", *(f"prior {r:g}" for r in prior_ridges))
+    model_columns = [dataset.point_features.index(c) for c in detector.point_features]
+    fit_columns = {c: dataset.point_features.index(c) for c in VELOCITY_PROFILE_COLUMNS}
+    keys = ("returns", "speed", "model", "fit", *(f"prior {r:g}" for r in prior_ridges))
     rows: dict[str, list[float]] = {k: [] for k in keys}
     for index in range(len(dataset)):
-        sample = dataset[index]
-        points = dataset.load_columns(index, detector.point_features)
-        found = detector(points, columns=detector.point_features)
+        sample = dataset[index]  # one aggregation of the sweeps serves the model and the fit
+        points = np.asarray(sample["points"])
+        found = detector(points[:, model_columns], columns=detector.point_features)
         keep = found.labels == want
         boxes, scores = found.boxes[keep], found.scores[keep]
         truth = np.asarray(sample["gt_boxes"], dtype=np.float64)[np.asarray(sample["gt_labels"]) == want]
         if not len(boxes) or not len(truth):
             continue
-        profile = dataset.load_columns(index, VELOCITY_PROFILE_COLUMNS)
-        columns = {name: profile[:, i] for i, name in enumerate(VELOCITY_PROFILE_COLUMNS)}
+        columns = {name: points[:, i] for name, i in fit_columns.items()}
         fit = fit_velocities(boxes, columns)
         fused = {
             r: fit_velocities(boxes, columns, VelocityProfileFit(ridge=r), prior=boxes[:, 7:9]).velocity
@@ -77,7 +78,6 @@ def errors(
             rows["speed"].append(float(np.hypot(*true_v)))
             rows["model"].append(float(np.hypot(*(boxes[k, 7:9] - true_v))))
             rows["fit"].append(float(np.hypot(*(fit.velocity[k] - true_v))))
-            rows["zero"].append(float(np.hypot(*true_v)))
             for r, velocity in fused.items():
                 rows[f"prior {r:g}"].append(float(np.hypot(*(velocity[k] - true_v))))
     return {k: np.asarray(v, dtype=np.float64) for k, v in rows.items()}
@@ -85,7 +85,8 @@ def errors(
 
 def table(found: dict[str, np.ndarray]) -> list[str]:
     """Markdown rows: per return bucket (and all), boxes, share, mean true speed, the mean errors."""
-    errors_shown = [k for k in found if k not in ("returns", "speed")]
+    found = {**found, "zero": found["speed"]}  # at rest, a box's error is its true speed
+    errors_shown = ["model", "fit", "zero", *(k for k in found if k.startswith("prior "))]
     lines = [
         "| returns in the box | boxes | share | true speed | " + " | ".join(errors_shown) + " |",
         "| --- | --: | --: | --: | " + " | ".join("--:" for _ in errors_shown) + " |",
@@ -119,11 +120,12 @@ def main() -> int:
     missing = [str(p) for p in args.ckpt if not p.is_file()]
     if missing:
         parser.error(f"no such checkpoint {missing[0]}")
-    dataset = NuScenesRadarDataset(args.root, args.version, args.split)
     for path in args.ckpt:
         detector = Detector.from_checkpoint(path)
         if args.label not in detector.class_names:
             parser.error(f"--label {args.label}: not a class of {path} ({detector.class_names})")
+        columns = tuple(dict.fromkeys([*detector.point_features, *VELOCITY_PROFILE_COLUMNS]))
+        dataset = NuScenesRadarDataset(args.root, args.version, args.split, point_features=columns)
         found = errors(detector, dataset, args.label, args.match, args.prior_ridge)
         inputs = list(detector.point_features)
         print(f"\n{path} ({detector.name}, inputs {inputs}): {args.label} velocity error [m/s]")

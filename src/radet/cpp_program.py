@@ -1,10 +1,11 @@
 """The C++ program of ``examples/cpp`` (``radet_detect``): an AOTInductor package run with no Python.
 
 :func:`build_program` configures and builds it with CMake against the libtorch of the installed torch wheel
-(the one the package's compiled code was made for), once per torch version and source, into
-``~/.cache/radet/cpp`` (``$RADET_NATIVE_DIR/../cpp`` when set); :func:`run_program` writes a frame as the
-program reads it (float32 rows, the package's point columns) and parses the JSON it prints. The tests and
-``python -m radet.bench export`` use them; a user calls the program itself (docs/export.md).
+(the one the package's compiled code was made for), once per torch version and source, into ``cpp/``
+beside radet's native build (:func:`radet.modules.native.cache_root`: ``~/.cache/radet/cpp``);
+:func:`run_program` writes a frame as the program reads it (float32 rows, the package's point columns) and
+parses the JSON it prints. The tests and ``python -m radet.bench export`` use them; a user calls the program
+itself (docs/export.md).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import torch
 import torch.utils
 
 from radet.errors import ConfigError
+from radet.modules import native
 
 __all__ = ["build_program", "run_program", "source_dir"]
 
@@ -33,14 +35,6 @@ def source_dir() -> Path:
     if not (folder / "CMakeLists.txt").is_file():
         raise ConfigError(f"{folder}: no CMakeLists.txt (the C++ program is in a source checkout of radet)")
     return folder
-
-
-def _build_root() -> Path:
-    native = os.environ.get("RADET_NATIVE_DIR")
-    if native:
-        return Path(native).parent / "cpp"
-    cache = os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache")
-    return Path(cache) / "radet" / "cpp"
 
 
 def build_program(build_dir: Path | None = None) -> Path:
@@ -55,7 +49,7 @@ def build_program(build_dir: Path | None = None) -> Path:
     digest = hashlib.sha256(
         b"".join(p.read_bytes() for p in sorted(source.iterdir()) if p.is_file())
     ).hexdigest()[:16]
-    folder = build_dir or _build_root() / f"torch{torch.__version__}-{digest}"
+    folder = build_dir or native.cache_root().parent / "cpp" / f"torch{torch.__version__}-{digest}"
     program = folder / "radet_detect"
     if program.is_file():
         return program

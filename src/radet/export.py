@@ -338,9 +338,10 @@ def export_detector(
     report: dict[str, Any] = {"trace_s": trace_seconds, "save_s": save_seconds, "checked_frames": [],
                               "native_ops": ops}  # fmt: skip
     if check:
-        problems = []
         try:
-            loaded = _load_partial(partial, partial_library if ops else None)
+            # radet's own build already registers the ops in this process: the library copy is not loaded
+            loaded = load_artifact(partial)
+            problems = []
             for frame in probe_frames(detector):
                 eager = eager_outputs(detector, frame)
                 with torch.no_grad():
@@ -350,16 +351,14 @@ def export_detector(
                 )
                 problems += [f"frame of {len(frame)} points: {p}" for p in found]
                 report["checked_frames"].append({"points": len(frame), "detections": int(eager[0].shape[0])})
-        except BaseException:
+            if problems:
+                raise RuntimeError(
+                    f"the exported {detector.name} does not match eager: " + "; ".join(problems[:5])
+                )
+        except BaseException:  # a mismatch or a failed load: leave no file
             partial.unlink(missing_ok=True)
             partial_library.unlink(missing_ok=True)
             raise
-        if problems:
-            partial.unlink(missing_ok=True)
-            partial_library.unlink(missing_ok=True)
-            raise RuntimeError(
-                f"the exported {detector.name} does not match eager: " + "; ".join(problems[:5])
-            )
     if ops:
         os.replace(partial_library, library)
     else:
@@ -371,15 +370,6 @@ def export_detector(
          "op_library": str(library) if ops else None}
     )  # fmt: skip
     return report
-
-
-def _load_partial(partial: Path, library: Path | None) -> Callable[..., Sequence[torch.Tensor]]:
-    """The not yet renamed artifact's callable (its library, when it has one, is radet's own build here)."""
-    if library is not None:
-        load_op_library(partial, {"op_library": {"file": library.name, "ops": list(native.OPS)}})
-    if read_meta(partial)["format"] == "aoti":
-        return torch._inductor.aoti_load_package(str(partial))
-    return torch.export.load(partial).module()
 
 
 def export(cfg: DictConfig) -> dict[str, Any]:

@@ -351,11 +351,17 @@ class SparseKPConv(KPConv):
         self._host_kernel = self.kernel_points.detach().double().numpy().copy()
         self._tables: dict[tuple, tuple[list[int], Tensor]] = {}
 
-    def _influence_memo(
+    def influences(
         self, spacing: float, device: torch.device, dtype: torch.dtype
     ) -> tuple[list[int], Tensor]:
-        """(rows, table [O', K] on ``device``), memoised (see :meth:`influences`); in an export trace made
-        afresh (constants of the traced graph, never kept beyond it)."""
+        """(rows of the disc offsets with any influence, their [O', K] influence table on ``device``).
+
+        Memoised per layer (no host-device copy per forward) and per ``kernel_points`` tensor (moving the
+        module makes a new one); loading a state dict clears it. In-place writes to the buffer do not
+        (DDP broadcasts the buffers, the same values, before every forward: each would cost a host
+        sync); change the kernel points through ``load_state_dict``. In an export trace made afresh
+        (constants of the traced graph, never kept beyond it).
+        """
         traced = tracing()
         key = (spacing, device, dtype, None if traced else self.kernel_points.data_ptr())
         if traced or key not in self._tables:
@@ -370,18 +376,6 @@ class SparseKPConv(KPConv):
                 return built
             self._tables[key] = built
         return self._tables[key]
-
-    def influences(
-        self, spacing: float, device: torch.device, dtype: torch.dtype
-    ) -> tuple[list[int], Tensor]:
-        """(rows of the disc offsets with any influence, their [O', K] influence table on ``device``).
-
-        Memoised per layer (no host-device copy per forward) and per ``kernel_points`` tensor (moving the
-        module makes a new one); loading a state dict clears it. In-place writes to the buffer do not
-        (DDP broadcasts the buffers, the same values, before every forward: each would cost a host
-        sync); change the kernel points through ``load_state_dict``.
-        """
-        return self._influence_memo(spacing, device, dtype)
 
     def _load_from_state_dict(self, *args, **kwargs) -> None:  # type: ignore[override]
         self._tables.clear()  # the kernel points may change
@@ -463,7 +457,7 @@ class SparseKPConv(KPConv):
         self.last_neighborhood = None if tracing() else counts  # no traced tensors kept
         if counts is not None:
             self._report_truncation(counts, f"SparseKPConv(r={self.radius:g} m, cells of {spacing:g} m)")
-        rows, h = self._influence_memo(spacing, grid.features.device, self.weight.dtype)
+        rows, h = self.influences(spacing, grid.features.device, self.weight.dtype)
         with torch.autocast(grid.features.device.type, enabled=False):  # W' in the weight's dtype
             weight = (h @ self.weight.reshape(self.num_kernel_points, -1)).view(
                 len(rows), self.in_channels, self.out_channels

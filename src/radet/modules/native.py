@@ -168,16 +168,21 @@ def library_path() -> Path:
     return build_folder() / f"{_NAME}.so"
 
 
-def build_folder() -> Path:
-    """Where the build goes: ``$RADET_NATIVE_DIR`` (default ``~/.cache/radet/native``) /
-    ``torch<version>-<hash of the sources>``: checkouts with the same sources share one build, a changed
-    source gets its own (torch's default folder is one per extension name, which two checkouts would
-    rebuild in turn)."""
+def cache_root() -> Path:
+    """``$RADET_NATIVE_DIR``, default ``$XDG_CACHE_HOME/radet/native`` (``~/.cache/radet/native``): where
+    radet's builds go (the C++ program's, radet.cpp_program, beside it in ``../cpp``)."""
     root = os.environ.get("RADET_NATIVE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "radet", "native"
     )
+    return Path(root)
+
+
+def build_folder() -> Path:
+    """Where the build goes: :func:`cache_root` / ``torch<version>-<hash of the sources>``: checkouts with the
+    same sources share one build, a changed source gets its own (torch's default folder is one per extension
+    name, which two checkouts would rebuild in turn)."""
     digest = hashlib.sha256(b"".join(path.read_bytes() for path in SOURCES)).hexdigest()[:16]
-    return Path(root) / f"torch{torch.__version__}-{digest}"
+    return cache_root() / f"torch{torch.__version__}-{digest}"
 
 
 def available() -> bool:

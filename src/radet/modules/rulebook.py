@@ -26,6 +26,12 @@ from radet.modules.graph_mode import constant_cache, tracing
 T = TypeVar("T")
 
 
+def _counts_field(counts: Tensor) -> tuple[int, ...] | Tensor:
+    """A rule book's ``counts`` from a [K] int64 tensor: host ints, or while tracing the tensor itself (its
+    values are data there: the graph passes it on to the native convolution, unread)."""
+    return counts if tracing() else tuple(counts.tolist())
+
+
 def linear_keys(coords: Tensor, spatial_shape: tuple[int, int]) -> Tensor:
     """Linearised site keys.
 
@@ -141,6 +147,7 @@ class RuleBook:
     identity_offset: int | None = None
     candidates: Tensor | None = None
     _table: list[Tensor] = field(default_factory=list, repr=False)
+    _count_tensor: list[Tensor] = field(default_factory=list, repr=False)
 
     @property
     def kernel_volume(self) -> int:
@@ -160,10 +167,13 @@ class RuleBook:
         return self.counts
 
     def count_tensor(self) -> Tensor:
-        """``counts`` as a [K] int64 CPU tensor (what the native convolution takes)."""
+        """``counts`` as a [K] int64 CPU tensor (what the native convolution takes), made once per rule book
+        (every layer sharing it passes the same tensor)."""
         if isinstance(self.counts, Tensor):
             return self.counts
-        return torch.tensor(self.counts, dtype=torch.int64)
+        if not self._count_tensor:
+            self._count_tensor.append(torch.tensor(self.counts, dtype=torch.int64))
+        return self._count_tensor[0]
 
     @property
     def neighbors(self) -> Tensor:
@@ -256,11 +266,10 @@ class RuleBook:
         valid_t = (neighbors < num_inputs).t()  # [K, M_out]; nonzero() is row-major -> grouped by k
         k_idx, out_index = valid_t.nonzero(as_tuple=True)
         in_index = neighbors[out_index, k_idx]
-        counts = counts_of(k_idx, neighbors.shape[1])
         return RuleBook(
             in_index,
             out_index,
-            counts if tracing() else tuple(counts.tolist()),  # a traced graph passes the tensor on, unread
+            _counts_field(counts_of(k_idx, neighbors.shape[1])),
             num_inputs,
             neighbors.shape[0],
             identity_offset,
@@ -639,11 +648,12 @@ def _native_rulebook(
     return RuleBook(
         in_index,
         out_index,
-        counts if tracing() else tuple(counts.tolist()),  # a traced graph passes the tensor on, unread
+        _counts_field(counts),
         in_coords.shape[0],
         out_coords.shape[0],
         plan.centre if identity and plan is not None else None,
         candidates if max_per_output is not None else None,
+        _count_tensor=[counts],  # the op's own, for the native convolution
     )
 
 
