@@ -37,6 +37,7 @@ from radet.data.registry import dataset_frames
 from radet.errors import ConfigError
 from radet.models import build_from_checkpoint
 from radet.modules.detector import SparseRadarDetector
+from radet.streaming import DetectionStream
 
 log = logging.getLogger(__name__)
 
@@ -191,6 +192,15 @@ class Detector:
         if frames is None:
             raise FileNotFoundError(f"{root}: no dataset root (no <version>/sample.json)")
         return frames(Path(root), found, self.settings, samples=[sample_token])[0]
+
+    def stream(
+        self, max_wait: float = 0.0, nsweeps: int | None = None, sensors: Sequence[str] = ()
+    ) -> DetectionStream:
+        """A streaming detector on this model: ``stream.add(sweep)`` one radar sweep at a time,
+        ``stream.detect(t_ns)`` at any time (:mod:`radet.streaming`). ``max_wait`` (s): how long after ``t`` a
+        sweep may be stamped and still be taken (0: causal); ``nsweeps``: sweeps per radar (None: the
+        checkpoint's); ``sensors``: the radars in the order their points are concatenated."""
+        return DetectionStream(self, self.settings, max_wait=max_wait, nsweeps=nsweeps, sensors=sensors)
 
     def __call__(
         self, frames: FrameInput | Sequence[FrameInput], columns: Sequence[str] | None = None

@@ -31,8 +31,8 @@ import logging
 import os
 import shutil
 import time
-from collections.abc import Callable
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,7 @@ from radet.cli import check_command_line, run_entry, write_metrics
 from radet.data.frames import FRAME_SUFFIXES, Frame, FrameError, read_frame_file
 from radet.data.pcd import RadarFileError
 from radet.data.registry import dataset_frames
+from radet.data.ros.recording import is_recording
 from radet.errors import ConfigError
 from radet.inference import Detector, FrameDetections
 from radet.paths import config_dir
@@ -66,6 +67,8 @@ class FrameSource:
     sources: list[str]
     frame_of_reference: str
     description: str
+    #: Skips counted by the source itself (a recording's bad messages), merged into the summary's.
+    skipped: Mapping[str, int] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self.names)
@@ -95,6 +98,13 @@ def open_input(cfg: DictConfig, detector: Detector) -> FrameSource:
         raise FileNotFoundError(f"input not found: {root}")
     split, scenes = cfg.get("split"), _listed(cfg.get("scenes"), "scenes")
     samples = _listed(cfg.get("samples"), "samples")
+    if is_recording(root):
+        given = [k for k in ("split", "scenes", "samples", "columns") if cfg.get(k) is not None]
+        if given:
+            raise ConfigError(
+                f"{given[0]}= does not apply to a recording (input={root}): see radar_topics=, fields="
+            )
+        return _recording_source(cfg, root, detector)
     frames_class, version = dataset_frames(root, cfg.get("version")) if root.is_dir() else (None, None)
     if frames_class is not None:
         frames = frames_class(root, version, detector.settings, split=split, scenes=scenes, samples=samples)
@@ -143,6 +153,40 @@ def open_input(cfg: DictConfig, detector: Detector) -> FrameSource:
         sources=[str(p) for p in files],
         frame_of_reference=FILE_FRAME,
         description=f"{len(files)} frame file(s) of {root}",
+    )
+
+
+def _recording_source(cfg: DictConfig, root: Path, detector: Detector) -> FrameSource:
+    """The frames of a ROS 2 recording (:class:`~radet.data.ros.frames.RecordingFrames`), read in order."""
+    from radet.data.ros.frames import RecordingFrames
+
+    fields = cfg.get("fields")
+    if fields is None:
+        raise ConfigError("fields= is not set: the radar messages' field layout (a preset or a mapping)")
+    frames = RecordingFrames(
+        root,
+        detector.settings,
+        fields if isinstance(fields, str) else OmegaConf.to_container(fields),
+        radar_topics=_listed(cfg.get("radar_topics"), "radar_topics"),
+        odom_frame=str(cfg.get("odom_frame", "odom")),
+        base_frame=str(cfg.get("base_frame", "base_link")),
+        odometry_topic=cfg.get("odometry_topic"),
+        frame_times=cfg.get("frame_times"),
+        rate_hz=cfg.get("rate_hz"),
+        reference_radar=cfg.get("reference_radar"),
+        max_wait=float(cfg.get("max_wait", 0.05)),
+        on_bad_file=str(cfg.on_bad_file),
+    )
+    return FrameSource(
+        names=frames.names,
+        loaders=[frames.next_frame] * len(frames),  # in order: each call builds the next frame
+        sources=[f"{root}@{name}" for name in frames.names],
+        frame_of_reference=(
+            f"{frames.base_frame} at the frame's time (the ego frame; its pose in {frames.odom_frame} is "
+            "reference_to_global; m, rad, m/s)"
+        ),
+        description=f"{len(frames)} frames of {root} ({len(frames.radar_topics)} radars)",
+        skipped=frames.skipped,
     )
 
 
@@ -276,7 +320,9 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
     with _progress(bool(cfg.progress), len(source), source.description) as advance:
         for k, load in enumerate(source.loaders):
             try:
-                pending.append((k, load()))
+                frame = load()
+                if frame is not None:  # None: the source skipped it and counted why
+                    pending.append((k, frame))
             except (FileNotFoundError, RadarFileError) as error:
                 if cfg.on_bad_file == "error":
                     raise
@@ -289,6 +335,8 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
             advance()
         flush(pending)
     seconds = time.perf_counter() - started
+    for kind, count in source.skipped.items():
+        skipped[kind] = skipped.get(kind, 0) + count
     summary = {
         "checkpoint": str(cfg.ckpt_path),
         "model": detector.name,

@@ -45,6 +45,9 @@ class DatasetInfo:
             ``function(records, path, settings) -> [N, F] | None`` (None: not its PCD layout); "" for none.
         benchmarks: ``python -m radet.bench <name>`` benchmarks of its own (its reader against its devkit):
             name -> ``"module:main"``, ``main(argv) -> exit status``.
+        recording_fields: ``"module:attribute"`` of its radar's field layout in a ROS 2 recording (a
+            mapping radet record field -> message field, :mod:`radet.data.ros.fields`; ``fields=<name>``);
+            "" for none.
         frames: ``"module:class"`` of its samples as frames, ``class(root, settings, split=, scenes=,
             samples=, **options)`` (``radet.predict`` on a dataset root); "" for none.
     """
@@ -61,6 +64,7 @@ class DatasetInfo:
     report_tables: tuple[str, ...] = ()
     headline: str = ""
     pcd_sweep: str = ""
+    recording_fields: str = ""
     frames: str = ""
     benchmarks: Mapping[str, str] = field(default_factory=dict)
 

@@ -26,6 +26,7 @@ DATASET = DatasetInfo(
     optimized_metric="val/car_AP_4.0",
     summary_metrics=("car_AP_4.0", "car_mAP", "mAP", "NDS"),
     pcd_sweep="radet.data.nuscenes.frames:pcd_sweep",
+    recording_fields="radet.data.nuscenes.recording:FIELDS",
     frames="radet.data.nuscenes.frames:NuScenesFrames",
     benchmarks={"data": "radet.data.nuscenes.loading_bench:main"},
     headline="radet.data.nuscenes.report:headline_lines",

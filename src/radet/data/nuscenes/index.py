@@ -46,7 +46,7 @@ RADAR_CHANNELS: tuple[str, ...] = (
 CLASS_NAMES: tuple[str, ...] = tuple(DETECTION_NAMES)
 #: Attribute names in the order of ``SampleIndex.attributes`` (-1: no attribute).
 ATTRIBUTES: tuple[str, ...] = tuple(ATTRIBUTE_NAMES)
-INDEX_FORMAT = 3  # bump when the arrays below change meaning
+INDEX_FORMAT = 4  # bump when the arrays below change meaning (4: float64 sweep transforms)
 _TABLES = (
     "scene",
     "sample",
@@ -72,7 +72,9 @@ class SampleIndex:
         sweep_prefixes: [P] bytes, shared starts of file names; sweep_prefix: [W] int32 into them;
         sweep_suffix: [W] bytes, the rest of each file name (relative to the dataset root).
         sweep_channel: [W] int8 index into :data:`RADAR_CHANNELS`.
-        sweep_to_reference: [W, 3, 4] float32, rows of the sensor -> reference transform.
+        sweep_to_reference: [W, 3, 4] float64, rows of the sensor -> reference transform (float64: a
+        streaming detector that moves each sweep to the global frame once and re-anchors the buffer then
+        gives the same float32 points, :mod:`radet.data.sweep_buffer`).
         sweep_time_lag: [W] float32 seconds, t_ref - t_sweep.
         box_offsets: [S + 1] int64; boxes: [B, 9] float32 (x, y, z, w, l, h, yaw, vx, vy) in the
         reference frame (m, rad, m/s; vx, vy NaN when the track has no neighbour within the devkit's
@@ -344,7 +346,7 @@ def build_index(root: str | Path, version: str, split: str, nsweeps: int = 7) ->
         sweep_prefix=np.asarray(columns["sweep_prefix"], dtype=np.int32),
         sweep_suffix=np.asarray([s.encode() for s in columns["sweep_suffix"]], dtype=bytes),
         sweep_channel=np.asarray(columns["sweep_channel"], dtype=np.int8),
-        sweep_to_reference=np.asarray(columns["sweep_to_reference"], dtype=np.float32).reshape(-1, 3, 4),
+        sweep_to_reference=np.asarray(columns["sweep_to_reference"], dtype=np.float64).reshape(-1, 3, 4),
         sweep_time_lag=np.asarray(columns["sweep_time_lag"], dtype=np.float32),
         box_offsets=np.asarray(columns["box_offsets"], dtype=np.int64),
         boxes=np.asarray(columns["boxes"], dtype=np.float32).reshape(-1, 9),

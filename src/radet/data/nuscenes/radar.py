@@ -15,11 +15,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from radet.data.columns import SENSOR_COLUMNS
 from radet.data.filters import StateFilter
+from radet.data.radar_returns import RETURN_COLUMNS, kept_returns, radial_velocity
 
-#: Columns :func:`aggregate_sweeps` can produce (nuScenes), in this order of preference for docs.
-POINT_COLUMNS: tuple[str, ...] = ("x", "y", "z", "v_r", "rcs", "dt", "vx", "vy", *SENSOR_COLUMNS)
+#: Columns :func:`aggregate_sweeps` can produce (nuScenes), in this order of preference for docs: those of
+#: any radar record with a compensated velocity vector.
+POINT_COLUMNS: tuple[str, ...] = RETURN_COLUMNS
 
 
 def sweep_points(
@@ -50,13 +51,11 @@ def _reference_columns(values: np.ndarray, rows: np.ndarray, lags: np.ndarray) -
     velocity = np.concatenate([values[:, 3:5], np.zeros((len(values), 1))], axis=1)
     moved = np.einsum("nij,nj->ni", rows[:, :, :3], position) + rows[:, :, 3]
     turned = np.einsum("nij,nj->ni", rows[:, :, :3], velocity)
-    radius = np.hypot(position[:, 0], position[:, 1])
-    radial = (position[:, 0] * velocity[:, 0] + position[:, 1] * velocity[:, 1]) / np.maximum(radius, 1e-6)
     return {
         "x": moved[:, 0],
         "y": moved[:, 1],
         "z": moved[:, 2],
-        "v_r": radial,
+        "v_r": radial_velocity(values),
         "rcs": values[:, 5],
         "dt": lags,
         "vx": turned[:, 0],
@@ -109,13 +108,7 @@ def aggregate_sweeps(
             return np.concatenate([r[name] for r, _, _ in sweeps])
 
     values = np.stack([field(f) for f in _VALUE_FIELDS], axis=1).astype(np.float64)  # [N, 6]
-    keep = np.ones(len(values), dtype=bool)
-    if state_filter is not None:
-        keep &= np.isin(field("invalid_state"), state_filter.invalid_states, kind="table")
-        keep &= np.isin(field("dyn_prop"), state_filter.dynprop_states, kind="table")
-        keep &= np.isin(field("ambig_state"), state_filter.ambig_states, kind="table")
-    if min_distance > 0:
-        keep &= ~((np.abs(values[:, 0]) < min_distance) & (np.abs(values[:, 1]) < min_distance))
+    keep = kept_returns(field, values, state_filter, min_distance)
     rows = np.repeat(np.stack([np.asarray(t, dtype=np.float64)[:3] for _, t, _ in sweeps]), counts, axis=0)[
         keep
     ]

@@ -1,0 +1,104 @@
+"""From a PointCloud2's fields to the records a streaming detector takes: ``fields=`` and its presets.
+
+A field mapping names, for each of radet's record fields, the message field that holds it::
+
+    fields={x: x, y: y, z: z, vx_comp: vx_comp, vy_comp: vy_comp, rcs: rcs}     # a velocity vector
+    fields={x: x, y: y, z: z, v_r: vrad, rcs: rcs}                            # a radial velocity
+
+Positions in the sensor frame (m), ``rcs`` (dBsm), and the ego-motion compensated velocity as the vector
+``vx_comp, vy_comp`` (m/s, sensor frame, as nuScenes' ARS 408 clusters) or as the radial velocity ``v_r``
+(m/s, positive away from the sensor); a radial velocity becomes the vector along the line of sight in the
+sensor's xy plane, whose radial component the aggregation takes again. ``z`` may be left out (0). The
+state fields ``invalid_state``, ``dyn_prop``, ``ambig_state`` feed the devkit's state filters when mapped;
+without them the checkpoint's state filters cannot apply, and predict says so once.
+
+Presets: a dataset's radar layout under the dataset's name (its :class:`~radet.data.contract.DatasetInfo`
+``recording_fields``, e.g. ``fields=nuscenes``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from importlib import import_module
+
+import numpy as np
+
+from radet.data.registry import dataset_infos
+from radet.data.sweep_buffer import STATE_FIELDS, SWEEP_FIELDS
+from radet.errors import ConfigError
+
+__all__ = ["FieldError", "field_mapping", "sweep_records"]
+
+_VELOCITY_FIELDS = ("vx_comp", "vy_comp")
+_ALLOWED = (*SWEEP_FIELDS, "v_r", *STATE_FIELDS)
+
+
+class FieldError(ValueError):
+    """A message without a mapped field (one line naming it and the message's fields)."""
+
+
+def presets() -> dict[str, Mapping[str, str]]:
+    """Every named field layout: the registered datasets' radars."""
+    found: dict[str, Mapping[str, str]] = {}
+    for info in dataset_infos():
+        if info.recording_fields:
+            module, _, attribute = info.recording_fields.partition(":")
+            found[info.name] = getattr(import_module(module), attribute)
+    return found
+
+
+def field_mapping(value: str | Mapping[str, str]) -> dict[str, str]:
+    """The mapping radet record field -> message field of ``fields=`` (a preset name or a mapping).
+
+    Raises:
+        ConfigError: an unknown preset, an unknown record field, no position or no velocity.
+    """
+    if isinstance(value, str):
+        known = presets()
+        if value not in known:
+            raise ConfigError(f"fields={value}: no such preset; presets: {sorted(known)} (or a mapping)")
+        mapping = dict(known[value])
+    else:
+        mapping = {str(k): str(v) for k, v in value.items()}
+    unknown = [k for k in mapping if k not in _ALLOWED]
+    if unknown:
+        raise ConfigError(f"fields: {unknown[0]!r} is not one of radet's record fields {list(_ALLOWED)}")
+    needed = [k for k in ("x", "y", "rcs") if k not in mapping]
+    has_vector = all(k in mapping for k in _VELOCITY_FIELDS)
+    if needed or not (has_vector or "v_r" in mapping):
+        missing = needed[0] if needed else "vx_comp, vy_comp or v_r"
+        raise ConfigError(f"fields={mapping} maps no {missing}")
+    if has_vector and "v_r" in mapping:
+        raise ConfigError("fields: map either vx_comp, vy_comp or v_r, not both")
+    return mapping
+
+
+def has_state_fields(mapping: Mapping[str, str]) -> bool:
+    return all(k in mapping for k in STATE_FIELDS)
+
+
+def sweep_records(records: np.ndarray, mapping: Mapping[str, str]) -> np.ndarray:
+    """A message's records as radet's: fields :data:`SWEEP_FIELDS` (float64) and the mapped state fields.
+
+    Raises:
+        FieldError: a mapped field the message does not have.
+    """
+    names = records.dtype.names or ()
+    missing = [source for source in mapping.values() if source not in names]
+    if missing:
+        raise FieldError(f"no field {missing[0]!r} (the message's fields: {', '.join(names)}; check fields=)")
+    states = [k for k in STATE_FIELDS if k in mapping]
+    dtype = np.dtype(
+        [(f, "<f8") for f in SWEEP_FIELDS] + [(f, records.dtype[mapping[f]].str) for f in states]
+    )
+    out = np.zeros(len(records), dtype=dtype)
+    for target in ("x", "y", "z", "rcs", *_VELOCITY_FIELDS):
+        if target in mapping:
+            out[target] = records[mapping[target]]
+    if "v_r" in mapping:  # the vector along the line of sight whose radial component is v_r
+        radius = np.maximum(np.hypot(out["x"], out["y"]), 1e-6)
+        radial = records[mapping["v_r"]].astype(np.float64)
+        out["vx_comp"], out["vy_comp"] = radial * out["x"] / radius, radial * out["y"] / radius
+    for name in states:
+        out[name] = records[mapping[name]]
+    return out
