@@ -168,17 +168,16 @@ class SweepBuffer:
         chosen: dict[str, list[int]] = {}
         for sensor, queue in self._sweeps.items():
             times = [s.time_ns for s in queue if s.time_ns <= time_ns + max_wait_ns]
-            if not times:
-                continue
             # the nearest; of two as near, the earlier (as numpy's argmin over sweep times picks)
-            nearest = min(range(len(times)), key=lambda k: (abs(times[k] - time_ns), times[k]))
+            nearest = min(range(len(times)), key=lambda k: (abs(times[k] - time_ns), times[k]), default=-1)
             first = nearest - self.max_sweeps + 1
             if first < 0 and sensor in self._evicted:
                 raise SweepError(
                     f"{sensor}: a frame at {time_ns * 1e-9:.6f} s needs sweeps the buffer no longer holds "
                     f"(the last dropped is at {self._evicted[sensor] * 1e-9:.6f} s): keep more sweeps (keep=)"
                 )
-            chosen[sensor] = times[max(0, first) : nearest + 1][::-1]
+            if times:
+                chosen[sensor] = times[max(0, first) : nearest + 1][::-1]
         return chosen
 
     def frame(self, time_ns: int, world_to_ego: np.ndarray, max_wait_ns: int = 0) -> np.ndarray:

@@ -71,9 +71,12 @@ def _transform(parent: str, child: str, time_ns: int, translation: list, rotatio
     }
 
 
-def write_recording(root: str | Path, version: str, scene: str, out: str | Path) -> Path:
+def write_recording(
+    root: str | Path, version: str, scene: str, out: str | Path, chunk_size: int = 1 << 20
+) -> Path:
     """Write scene ``scene`` of the nuScenes-format root as an MCAP file (see the module docstring); written
-    to a temporary file beside ``out`` and renamed into place.
+    to a temporary file beside ``out`` and renamed into place. ``chunk_size``: bytes of messages per
+    compressed chunk (MCAP's unit of reading; a damaged file keeps the chunks before the damage).
 
     Raises:
         KeyError: no such scene. ValueError: a channel whose calibration changes within the scene.
@@ -157,7 +160,7 @@ def write_recording(root: str | Path, version: str, scene: str, out: str | Path)
     handle, temporary = tempfile.mkstemp(dir=out.parent, prefix=out.name, suffix=".partial")
     try:
         with os.fdopen(handle, "wb") as stream:
-            writer = Writer(stream)
+            writer = Writer(stream, chunk_size=chunk_size)
             schemas = {
                 name: writer.register_msgdef(name, DEFINITIONS[name])
                 for name in (POINT_CLOUD2, TF_MESSAGE, HEADER)

@@ -110,8 +110,8 @@ class Recording:
         with open(file, "rb") as stream:
             try:
                 summary = self._reader(stream).get_summary()
-            except (McapError, ValueError, EOFError, OSError) as error:
-                raise RecordingError(f"{file}: not an MCAP file ({type(error).__name__}: {error})") from None
+            except (McapError, ValueError, EOFError, OSError, AssertionError):
+                summary = None  # a damaged end: the linear read below finds the channels (and the damage)
         if summary is not None:
             channels = sorted(summary.channels.values(), key=lambda c: c.id)
             return {
@@ -121,6 +121,11 @@ class Recording:
         found: dict[str, str] = {}
         for message in self._linear(file, None, stop_at_damage=True, decode=False):
             found.setdefault(message.topic, message.schema)
+        if not found and self.damage is not None:
+            with open(file, "rb") as stream:
+                magic = stream.read(8) == b"\x89MCAP0\r\n"
+            raise RecordingError(self.damage if magic else f"{file}: not an MCAP file (no MCAP magic bytes)")
+        self.damage = None  # reported when the messages are read
         return found
 
     def _linear(
@@ -132,7 +137,13 @@ class Recording:
         count = 0
         with open(file, "rb") as stream:
             reader = NonSeekingReader(stream, decoder_factories=[DecoderFactory()])
-            iterator = reader.iter_decoded_messages(topics=topics) if decode else reader.iter_messages(topics)
+            # In the order written (a recorder writes as messages arrive): sorting by log time would read the
+            # whole file before the first message, and lose every message before a damage.
+            iterator = (
+                reader.iter_decoded_messages(topics=topics, log_time_order=False)
+                if decode
+                else reader.iter_messages(topics, log_time_order=False)
+            )
             try:
                 for schema, channel, message, *decoded in iterator:
                     count += 1
@@ -152,7 +163,7 @@ class Recording:
                 self.damage = line
 
     def messages(self, topics: Iterable[str], stop_at_damage: bool = False) -> Iterator[Message]:
-        """The messages of ``topics``, file after file, each file in the order it was written (log time).
+        """The messages of ``topics``, file after file, each file in the order it was written.
 
         Raises:
             RecordingError: a truncated or corrupt file (unless ``stop_at_damage``: then the reading stops

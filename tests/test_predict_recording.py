@@ -1,0 +1,273 @@
+"""A vehicle's recording in, detections out: the embedded set written as an MCAP, ``radet.predict`` on it
+against ``radet.predict`` on the dataset's samples, the streaming detector against the batch frames, and the
+bad recordings (one line each, or counted skips).
+
+Oracles: the dataset's tables and PCD files (the recording holds every sweep, bit for bit, read back by the
+mcap reader alone), and the batch path (``radet.predict input=<root> samples=...``): the same aggregation,
+the same boxes.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("mcap_ros2")
+
+from mcap.reader import make_reader  # noqa: E402
+from mcap_ros2.decoder import DecoderFactory  # noqa: E402
+from mcap_ros2.writer import Writer  # noqa: E402
+
+import radet.predict  # noqa: E402
+from radet import Detector  # noqa: E402
+from radet.cli import compose  # noqa: E402
+from radet.data.ars408 import RADAR_DTYPE  # noqa: E402
+from radet.data.geometry import pose_matrix  # noqa: E402
+from radet.data.nuscenes.index import RADAR_CHANNELS, load_table  # noqa: E402
+from radet.data.nuscenes.recording import radar_topic, write_recording  # noqa: E402
+from radet.data.pcd import read_radar_pcd  # noqa: E402
+from radet.data.ros.frames import frame_name  # noqa: E402
+from radet.data.ros.messages import (  # noqa: E402
+    DEFINITIONS,
+    POINT_CLOUD2,
+    TF_MESSAGE,
+    point_cloud_message,
+    time_message,  # noqa: E402
+)
+from radet.data.sweep_buffer import RadarSweep  # noqa: E402
+
+VERSION, SCENE = "v1.0-mini", "scene-0103"  # the smoke set's mini_val scene
+
+
+@pytest.fixture(scope="module")
+def scene(smoke_run: dict) -> dict:
+    """The scene's tables: its samples (time order) and every radar sample_data row by channel."""
+    table = smoke_run["data_root"] / VERSION
+    scene_token = next(r["token"] for r in load_table(table, "scene") if r["name"] == SCENE)
+    samples = sorted(
+        (r for r in load_table(table, "sample") if r["scene_token"] == scene_token),
+        key=lambda r: r["timestamp"],
+    )
+    tokens = {r["token"] for r in samples}
+    sensors = {r["token"]: r["channel"] for r in load_table(table, "sensor")}
+    calibration = {r["token"]: r for r in load_table(table, "calibrated_sensor")}
+    rows: dict[str, list[dict]] = {c: [] for c in RADAR_CHANNELS}
+    for row in load_table(table, "sample_data"):
+        channel = sensors[calibration[row["calibrated_sensor_token"]]["sensor_token"]]
+        if row["sample_token"] in tokens and channel in rows:
+            rows[channel].append(row)
+    poses = {r["token"]: r for r in load_table(table, "ego_pose")}
+    return {"samples": samples, "rows": rows, "calibration": calibration, "poses": poses}
+
+
+@pytest.fixture(scope="module")
+def recording(smoke_run: dict, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_recording(
+        smoke_run["data_root"], VERSION, SCENE, tmp_path_factory.mktemp("rec") / "drive.mcap"
+    )
+
+
+def _predict(smoke_run: dict, output: Path, *overrides: str) -> dict:
+    cfg = compose(
+        "predict",
+        [
+            f"ckpt_path={smoke_run['checkpoint']}",
+            "progress=false",
+            f"paths.root_dir={smoke_run['root']}",
+            f"paths.log_dir={smoke_run['root'] / 'logs'}",
+            f"paths.output_dir={output}",
+            *overrides,
+        ],
+    )
+    return radet.predict.predict(cfg)
+
+
+def _boxes(folder: Path, name: str) -> tuple[np.ndarray, dict]:
+    record = json.loads((folder / "predictions" / f"{name}.json").read_text())
+    rows = [
+        [*b["center"], *b["size"], b["yaw"], *b["velocity"], b["score"], b["label"]] for b in record["boxes"]
+    ]
+    return np.asarray(rows, dtype=np.float64).reshape(-1, 11), record
+
+
+def test_the_recording_holds_every_sweep_of_the_scene_bit_for_bit(
+    smoke_run: dict, scene: dict, recording: Path
+) -> None:
+    by_topic: dict[str, list] = {}
+    with open(recording, "rb") as stream:
+        for item in make_reader(stream, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            by_topic.setdefault(item.channel.topic, []).append(item.decoded_message)
+    for channel, rows in scene["rows"].items():
+        messages = by_topic[radar_topic(channel)]
+        rows = sorted(rows, key=lambda r: r["timestamp"])
+        assert [m.header.stamp.sec * 10**9 + m.header.stamp.nanosec for m in messages] == [
+            r["timestamp"] * 1000 for r in rows
+        ]
+        for message, row in zip(messages, rows, strict=True):
+            expected = read_radar_pcd(smoke_run["data_root"] / row["filename"])
+            assert message.header.frame_id == channel.lower() and message.width == len(expected)
+            got = np.frombuffer(bytes(message.data), dtype=expected.dtype)  # the PCD's own layout, as written
+            assert got.tobytes() == expected.tobytes()
+    assert [m.stamp.sec * 10**9 + m.stamp.nanosec for m in by_topic["/keyframes"]] == [
+        s["timestamp"] * 1000 for s in scene["samples"]
+    ]
+    (static,) = by_topic["/tf_static"]
+    assert sorted(t.child_frame_id for t in static.transforms) == sorted(c.lower() for c in RADAR_CHANNELS)
+
+
+def test_predict_on_the_recording_gives_the_boxes_of_predict_on_the_samples(
+    smoke_run: dict, scene: dict, recording: Path, tmp_path: Path
+) -> None:
+    tokens = [s["token"] for s in scene["samples"]]
+    batch = _predict(
+        smoke_run, tmp_path / "root", f"input={smoke_run['data_root']}", f"samples=[{','.join(tokens)}]"
+    )
+    streamed = _predict(smoke_run, tmp_path / "mcap", f"input={recording}", "frame_times=/keyframes")
+    assert streamed["frames"] == batch["frames"] == len(tokens) and streamed["skipped"] == {}
+    assert streamed["boxes"] == batch["boxes"] > 0
+    for sample in scene["samples"]:
+        expected, record = _boxes(tmp_path / "root", sample["token"])
+        got, streamed_record = _boxes(tmp_path / "mcap", frame_name(sample["timestamp"] * 1000))
+        np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)  # the same frames: the same boxes
+        np.testing.assert_array_equal(streamed_record["reference_to_global"], record["reference_to_global"])
+        assert streamed_record["points"] == record["points"]
+
+
+def test_the_streaming_detector_adds_one_sweep_at_a_time_and_detects_the_batch_frames(
+    smoke_run: dict, scene: dict
+) -> None:
+    """``det.stream()`` fed the scene's sweeps from its tables, one at a time in time order, against the
+    detector on each sample's batch frame."""
+    det = Detector.from_checkpoint(smoke_run["checkpoint"])
+    stream = det.stream(max_wait=0.04, sensors=list(RADAR_CHANNELS))
+    sweeps = []
+    for channel, rows in scene["rows"].items():
+        for row in rows:
+            calibration = scene["calibration"][row["calibrated_sensor_token"]]
+            pose = scene["poses"][row["ego_pose_token"]]
+            sweeps.append(
+                RadarSweep(
+                    channel,
+                    row["timestamp"] * 1000,
+                    read_radar_pcd(smoke_run["data_root"] / row["filename"]),
+                    pose_matrix(calibration["translation"], calibration["rotation"]),
+                    pose_matrix(pose["translation"], pose["rotation"]),
+                )
+            )
+    sweeps.sort(key=lambda s: s.time_ns)
+    added = 0
+    for sample in scene["samples"][1:4]:
+        t = sample["timestamp"] * 1000
+        while added < len(sweeps) and sweeps[added].time_ns <= t + stream.max_wait_ns:
+            stream.add(sweeps[added])
+            added += 1
+        batch_frame = det.sample_frame(smoke_run["data_root"], sample["token"], version=VERSION)
+        frame = stream.frame(t, batch_frame.reference_to_global)
+        np.testing.assert_allclose(frame.points, batch_frame.points, rtol=0, atol=1e-9)
+        ours, theirs = stream.detect(t, batch_frame.reference_to_global), det(batch_frame)
+        np.testing.assert_allclose(ours.boxes, theirs.boxes, rtol=0, atol=1e-6)
+        np.testing.assert_array_equal(ours.labels, theirs.labels)
+
+
+def _write(
+    path: Path,
+    radar_frame: str = "radar",
+    stamps: tuple[int, ...] = (1, 2, 3),
+    tf_until: int = 4,
+    fields=None,
+) -> Path:
+    """A small recording: one radar topic /radar/points of 20 returns a sweep at ``stamps`` (s), /tf_static
+    base_link -> radar, /tf odom -> base_link every 0.5 s from 0 to ``tf_until`` s, and a /status topic."""
+    rng = np.random.default_rng(0)
+    with open(path, "wb") as stream:
+        writer = Writer(stream)
+        cloud, tf = (writer.register_msgdef(n, DEFINITIONS[n]) for n in (POINT_CLOUD2, TF_MESSAGE))
+
+        def transform(parent: str, child: str, time_ns: int, x: float) -> dict:
+            return {
+                "header": {"stamp": time_message(time_ns), "frame_id": parent},
+                "child_frame_id": child,
+                "transform": {
+                    "translation": {"x": x, "y": 0.0, "z": 0.0},
+                    "rotation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                },
+            }
+
+        writer.write_message(
+            "/tf_static", tf, {"transforms": [transform("base_link", "radar", 0, 3.5)]}, log_time=0
+        )
+        for k in range(2 * tf_until + 1):
+            writer.write_message(
+                "/tf",
+                tf,
+                {"transforms": [transform("odom", "base_link", k * 500_000_000, 5.0 * k)]},
+                log_time=k * 500_000_000,
+            )
+        for k, seconds in enumerate(stamps):
+            records = np.zeros(20, dtype=RADAR_DTYPE)
+            records["x"], records["y"] = rng.uniform(5, 40, 20), rng.uniform(-10, 10, 20)
+            records["dyn_prop"], records["ambig_state"] = 1, 3
+            time_ns = int(seconds * 1e9)
+            writer.write_message(
+                "/radar/points",
+                cloud,
+                point_cloud_message(records, radar_frame, time_ns, fields),
+                log_time=int(sorted(stamps)[k] * 1e9),  # logged in order; a stamp may still go backwards
+            )
+        writer.write_message("/status", tf, {"transforms": []}, log_time=0)
+        writer.finish()
+    return path
+
+
+def _one_line(smoke_run: dict, output: Path, *overrides: str) -> str:
+    cfg = compose(
+        "predict",
+        [f"ckpt_path={smoke_run['checkpoint']}", "progress=false", f"paths.output_dir={output}", *overrides],
+    )
+    with pytest.raises(SystemExit) as exit_info:
+        radet.predict.run(cfg)
+    message = str(exit_info.value.code)
+    assert message.startswith("error: ") and "\n" not in message
+    assert not (output / "predictions").exists()  # nothing half-written
+    return message
+
+
+def test_bad_recordings_get_one_line_or_a_counted_skip(
+    smoke_run: dict, recording: Path, tmp_path: Path
+) -> None:
+    good = _write(tmp_path / "good.mcap")
+    summary = _predict(smoke_run, tmp_path / "good", f"input={good}")  # every sweep of the one radar
+    assert summary["frames"] == 3 and summary["skipped"] == {}
+    rated = _predict(smoke_run, tmp_path / "rated", f"input={good}", "rate_hz=4")  # 1 s .. 3 s at 4 Hz
+    assert rated["frames"] == 9
+    line = _one_line(smoke_run, tmp_path / "o1", f"input={good}", "radar_topics=[/status]")
+    assert "topic /status is tf2_msgs/msg/TFMessage, not sensor_msgs/msg/PointCloud2" in line
+    line = _one_line(smoke_run, tmp_path / "o2", f"input={good}", "fields={x: x, y: y, v_r: vrad, rcs: rcs}")
+    assert "/radar/points at 1.000000 s: no field 'vrad'" in line
+    unknown = _write(tmp_path / "unknown.mcap", radar_frame="radar_rear")
+    line = _one_line(smoke_run, tmp_path / "o3", f"input={unknown}")
+    assert "/radar/points at 1.000000 s" in line and "no transform reaches frame 'radar_rear'" in line
+    late = _write(tmp_path / "late.mcap", stamps=(1, 2, 3, 5))  # /tf ends at 4 s
+    line = _one_line(smoke_run, tmp_path / "o4", f"input={late}")
+    assert "/radar/points at 5.000000 s" in line and "no transform odom -> base_link at 5.000000 s" in line
+    backwards = _write(tmp_path / "backwards.mcap", stamps=(1, 3, 2))
+    line = _one_line(smoke_run, tmp_path / "o5", f"input={backwards}", "frame_times=/keyframes_none")
+    assert "frame_times=/keyframes_none: no such topic" in line
+    line = _one_line(smoke_run, tmp_path / "o6", f"input={backwards}", "rate_hz=1")
+    assert "/radar/points at 2.000000 s: the stamp goes backwards" in line
+    skipped = _predict(smoke_run, tmp_path / "s6", f"input={backwards}", "rate_hz=1", "on_bad_file=skip")
+    assert skipped["skipped"] == {"bad_sweep": 1} and skipped["frames"] == 3
+    chunked = write_recording(
+        smoke_run["data_root"], VERSION, SCENE, tmp_path / "chunked.mcap", chunk_size=1 << 14
+    )
+    truncated = tmp_path / "truncated.mcap"
+    truncated.write_bytes(chunked.read_bytes()[: chunked.stat().st_size * 2 // 3])
+    line = _one_line(smoke_run, tmp_path / "o7", f"input={truncated}", "frame_times=/keyframes")
+    assert f"{truncated}: truncated or corrupt MCAP after" in line
+    kept = _predict(
+        smoke_run, tmp_path / "s7", f"input={truncated}", "frame_times=/keyframes", "on_bad_file=skip"
+    )
+    assert kept["skipped"].get("truncated", 0) >= 1 and 0 < kept["frames"] < 8  # the frames before the damage
