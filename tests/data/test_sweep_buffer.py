@@ -9,7 +9,8 @@ import pytest
 from radet.data.ars408 import RADAR_DTYPE
 from radet.data.filters import StateFilter
 from radet.data.geometry import invert_pose, pose_matrix, yaw_to_quaternion
-from radet.data.nuscenes.radar import POINT_COLUMNS, aggregate_sweeps
+from radet.data.radar_returns import RETURN_COLUMNS as POINT_COLUMNS
+from radet.data.radar_returns import aggregate_sweeps
 from radet.data.sweep_buffer import RadarSweep, SweepBuffer, SweepError
 
 PERIOD_NS = 76_923_077  # a 13 Hz radar

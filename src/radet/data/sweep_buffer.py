@@ -26,6 +26,7 @@ at the cost of that much latency.
 
 from __future__ import annotations
 
+import bisect
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -70,19 +71,23 @@ class RadarSweep:
 
 @dataclass
 class _WorldSweep:
-    """A sweep's points after :meth:`SweepBuffer.add`: world frame, float64, n kept returns."""
+    """A buffered sweep: its stamp and poses; its records until processed, then its kept returns in the
+    world frame."""
 
+    sensor: str
     time_ns: int
-    position: np.ndarray  # [n, 3] m
-    velocity: np.ndarray  # [n, 3] m/s (z = 0 in the sensor frame)
-    origin: np.ndarray  # [3] the sensor's position, m
-    radial: np.ndarray  # [n] v_r, m/s
-    rcs: np.ndarray  # [n] dBsm
     ego_to_world: np.ndarray  # [4, 4]
+    sensor_to_world: np.ndarray  # [4, 4]
+    records: np.ndarray | None  # the sensor-frame records until processed
+    block: np.ndarray | None = None  # [n_kept, 8]: position xyz, velocity xyz (world), v_r, rcs
 
 
 class SweepBuffer:
     """The last ``max_sweeps`` sweeps per radar (see the module docstring).
+
+    A sweep is checked when added (fields, stamp order) and processed (filters, compensation, transform into
+    the world frame) with every other sweep added since the last frame, in one pass at the next frame: a
+    stream of small sweeps then costs a few array operations per frame rather than per sweep.
 
     Args:
         max_sweeps: sweeps per radar in a frame (the checkpoint's ``nsweeps``).
@@ -114,8 +119,20 @@ class SweepBuffer:
         self.point_range, self.state_filter = point_range, state_filter
         self.min_distance = float(min_distance)
         self._capacity = int(max_sweeps) + int(keep)
-        self._sweeps: dict[str, deque[_WorldSweep]] = {s: deque(maxlen=self._capacity) for s in sensors}
+        self._sweeps: dict[str, deque[_WorldSweep]] = {}
+        self._times: dict[str, deque[int]] = {}  # the stamps of each radar's buffered sweeps, increasing
+        for sensor in sensors:
+            self._queue(sensor)
         self._evicted: dict[str, int] = {}  # per radar, the stamp of the newest sweep dropped
+        self._pending: list[_WorldSweep] = []  # added since the last frame, not yet processed
+        self._fields = SWEEP_FIELDS + (STATE_FIELDS if state_filter is not None else ())
+        self._checked: set[np.dtype] = set()  # record layouts seen to have the fields
+
+    def _queue(self, sensor: str) -> deque[_WorldSweep]:
+        if sensor not in self._sweeps:
+            self._sweeps[sensor] = deque(maxlen=self._capacity)
+            self._times[sensor] = deque(maxlen=self._capacity)
+        return self._sweeps[sensor]
 
     @property
     def sensors(self) -> tuple[str, ...]:
@@ -123,61 +140,124 @@ class SweepBuffer:
         return tuple(self._sweeps)
 
     def add(self, sweep: RadarSweep) -> None:
-        """Filter, compensate and move one sweep into the world frame; the oldest of its radar drops out.
+        """Take one sweep; the oldest of its radar drops out.
 
         Raises:
-            SweepError: a missing field, non-finite values, a stamp not after the radar's previous one.
+            SweepError: a missing field, a stamp not after the radar's previous one (non-finite values are
+            found when the sweep is processed, by the next :meth:`frame`).
         """
-        records, where = sweep.records, f"{sweep.sensor} at {sweep.time_ns * 1e-9:.6f} s"
-        names = records.dtype.names or ()
-        wanted = SWEEP_FIELDS + (STATE_FIELDS if self.state_filter is not None else ())
-        missing = [f for f in wanted if f not in names]
-        if missing:
-            raise SweepError(f"{where}: the sweep has no field {missing[0]!r} (fields {list(names)})")
-        queue = self._sweeps.setdefault(sweep.sensor, deque(maxlen=self._capacity))
-        if queue and sweep.time_ns <= queue[-1].time_ns:
+        records = sweep.records
+        if records.dtype not in self._checked:
+            names = records.dtype.names or ()
+            missing = [f for f in self._fields if f not in names]
+            if missing:
+                raise SweepError(
+                    f"{sweep.sensor} at {sweep.time_ns * 1e-9:.6f} s: the sweep has no field {missing[0]!r} "
+                    f"(fields {list(names)})"
+                )
+            self._checked.add(records.dtype)
+        queue, times = self._queue(sweep.sensor), self._times[sweep.sensor]
+        if times and sweep.time_ns <= times[-1]:
             raise SweepError(
-                f"{where}: the stamp goes backwards or repeats (the previous sweep of {sweep.sensor} is at "
-                f"{queue[-1].time_ns * 1e-9:.6f} s)"
+                f"{sweep.sensor} at {sweep.time_ns * 1e-9:.6f} s: the stamp goes backwards or repeats (the "
+                f"previous sweep of {sweep.sensor} is at {times[-1] * 1e-9:.6f} s)"
             )
-        values = np.stack([records[f] for f in SWEEP_FIELDS], axis=1).astype(np.float64)  # [n, 6]
-        if not np.isfinite(values).all():
-            raise SweepError(f"{where}: non-finite x, y, z, velocity or rcs values")
-        values = values[kept_returns(records.__getitem__, values, self.state_filter, self.min_distance)]
-        pose = np.asarray(sweep.ego_to_world, np.float64)
-        sensor_to_world = pose @ np.asarray(sweep.sensor_to_ego, np.float64)
-        position = values[:, 0:3]
-        velocity = np.concatenate([values[:, 3:5], np.zeros((len(values), 1))], axis=1)
         if len(queue) == queue.maxlen:
-            self._evicted[sweep.sensor] = queue[0].time_ns
-        queue.append(
-            _WorldSweep(
-                time_ns=int(sweep.time_ns),
-                position=position @ sensor_to_world[:3, :3].T + sensor_to_world[:3, 3],
-                velocity=velocity @ sensor_to_world[:3, :3].T,
-                origin=sensor_to_world[:3, 3].copy(),
-                radial=radial_velocity(values),
-                rcs=values[:, 5],
-                ego_to_world=pose,
-            )
+            self._evicted[sweep.sensor] = times[0]
+        pose = np.asarray(sweep.ego_to_world, np.float64)
+        item = _WorldSweep(
+            sweep.sensor,
+            int(sweep.time_ns),
+            pose,
+            pose @ np.asarray(sweep.sensor_to_ego, np.float64),
+            records,
         )
+        queue.append(item)
+        times.append(item.time_ns)
+        self._pending.append(item)
+
+    def _process(self) -> None:
+        """The sweeps added since the last frame, filtered, compensated and moved to the world frame at once.
+
+        Raises:
+            SweepError: a sweep with non-finite values (it is dropped from the buffer first, so the next
+            frame goes on without it).
+        """
+        pending = [p for p in self._pending if p.records is not None]
+        self._pending.clear()
+        if not pending:
+            return
+        counts = [len(p.records) for p in pending]
+        layout = pending[0].records.dtype
+        # (identity first: hashing or comparing structured dtypes costs more than the rest of a small sweep)
+        if all(p.records.dtype is layout or p.records.dtype == layout for p in pending):
+            opaque = np.dtype((np.void, layout.itemsize))  # one concatenation, then each field once
+            records = np.concatenate([p.records.view(opaque) for p in pending]).view(layout)
+            field = records.__getitem__
+        else:
+
+            def field(name: str) -> np.ndarray:
+                return np.concatenate([p.records[name] for p in pending])
+
+        values = np.empty((sum(counts), len(SWEEP_FIELDS)))  # [N, 6] float64
+        for k, name in enumerate(SWEEP_FIELDS):
+            values[:, k] = field(name)
+        if not np.isfinite(values).all():
+            bad = np.flatnonzero(~np.isfinite(values).all(axis=1))[0]
+            owner = pending[int(np.searchsorted(np.cumsum(counts), bad, side="right"))]
+            self._drop(owner)
+            for p in pending:
+                if p is not owner:
+                    self._pending.append(p)
+            raise SweepError(
+                f"{owner.sensor} at {owner.time_ns * 1e-9:.6f} s: non-finite x, y, z, velocity or rcs values"
+            )
+        keep = kept_returns(field, values, self.state_filter, self.min_distance)
+        # every return transformed, then the kept ones taken: cheaper than selecting the per-return rows
+        rows = np.array([p.sensor_to_world[:3] for p in pending]).repeat(counts, axis=0)
+        block = np.empty((len(values), 8))
+        block[:, 0:3] = np.einsum("nij,nj->ni", rows[:, :, :3], values[:, 0:3]) + rows[:, :, 3]
+        block[:, 3:6] = np.einsum("nij,nj->ni", rows[:, :, :2], values[:, 3:5])  # the sensor's vz is 0
+        block[:, 6], block[:, 7] = radial_velocity(values), values[:, 5]
+        block = block[keep]
+        if len(pending) == 1:
+            pending[0].block, pending[0].records = block, None
+            return
+        kept_so_far = np.cumsum(keep)
+        start = stop = 0
+        for item, count in zip(pending, counts, strict=True):
+            stop += count
+            end = int(kept_so_far[stop - 1]) if stop else 0
+            item.block, item.records, start = block[start:end], None, end
+
+    def _drop(self, item: _WorldSweep) -> None:
+        queue, times = self._sweeps[item.sensor], self._times[item.sensor]
+        k = next(k for k, other in enumerate(queue) if other is item)
+        del queue[k]
+        del times[k]
 
     def selection(self, time_ns: int, max_wait_ns: int = 0) -> dict[str, list[int]]:
         """Per radar, the buffered sweeps a frame at ``time_ns`` takes (their stamps, newest first): the one
-        nearest ``time_ns`` among those stamped at most ``time_ns + max_wait_ns``, and the N-1 before it."""
+        nearest ``time_ns`` among those stamped at most ``time_ns + max_wait_ns``, and the N-1 before it.
+
+        Raises:
+            SweepError: the frame needs sweeps the buffer has dropped (``keep`` too small).
+        """
         chosen: dict[str, list[int]] = {}
-        for sensor, queue in self._sweeps.items():
-            times = [s.time_ns for s in queue if s.time_ns <= time_ns + max_wait_ns]
+        for sensor, times in self._times.items():
+            end = bisect.bisect_right(times, time_ns + max_wait_ns)  # the candidates: times[:end]
+            nearest = end - 1
             # the nearest; of two as near, the earlier (as numpy's argmin over sweep times picks)
-            nearest = min(range(len(times)), key=lambda k: (abs(times[k] - time_ns), times[k]), default=-1)
+            if nearest >= 1 and time_ns - times[nearest - 1] <= times[nearest] - time_ns:
+                nearest -= 1
             first = nearest - self.max_sweeps + 1
             if first < 0 and sensor in self._evicted:
                 raise SweepError(
                     f"{sensor}: a frame at {time_ns * 1e-9:.6f} s needs sweeps the buffer no longer holds "
                     f"(the last dropped is at {self._evicted[sensor] * 1e-9:.6f} s): keep more sweeps (keep=)"
                 )
-            if times:
-                chosen[sensor] = times[max(0, first) : nearest + 1][::-1]
+            if nearest >= 0:
+                chosen[sensor] = [times[k] for k in range(nearest, max(0, first) - 1, -1)]
         return chosen
 
     def frame(self, time_ns: int, world_to_ego: np.ndarray, max_wait_ns: int = 0) -> np.ndarray:
@@ -187,41 +267,49 @@ class SweepBuffer:
             time_ns: the frame's time (integer ns).
             world_to_ego: ``[4, 4]`` the inverse of the ego pose at ``time_ns``.
             max_wait_ns: how far after ``time_ns`` a sweep may be stamped and still be taken.
+
+        Raises:
+            SweepError: a sweep added since the last frame has non-finite values (dropped: the next call
+            builds the frame without it), or the frame needs sweeps the buffer dropped.
         """
+        self._process()
         chosen = self.selection(time_ns, max_wait_ns)
-        parts = [
-            sweep
-            for sensor, times in chosen.items()
-            for sweep in reversed(self._sweeps[sensor])  # newest first, as the batch path orders a channel
-            if sweep.time_ns in times
-        ]
+        parts = []
+        for sensor, stamps in chosen.items():
+            queue, times = self._sweeps[sensor], self._times[sensor]
+            newest = bisect.bisect_left(times, stamps[0])
+            parts += [queue[k] for k in range(newest, newest - len(stamps), -1)]  # newest first, as a channel
         return self._anchor(parts, time_ns, np.asarray(world_to_ego, np.float64))
 
     def _anchor(self, parts: list[_WorldSweep], time_ns: int, world_to_ego: np.ndarray) -> np.ndarray:
         if not parts:
             return np.zeros((0, len(self.columns)), dtype=np.float32)
-        counts = [len(s.rcs) for s in parts]
+        block = np.concatenate([s.block for s in parts])
         rotation, translation = world_to_ego[:3, :3], world_to_ego[:3, 3]
-        position = np.concatenate([s.position for s in parts]) @ rotation.T + translation
-        velocity = np.concatenate([s.velocity for s in parts]) @ rotation.T
-        origin = np.repeat(np.stack([s.origin for s in parts]) @ rotation.T + translation, counts, axis=0)
-        lags = np.repeat(np.array([(time_ns - s.time_ns) * 1e-9 for s in parts], dtype=np.float64), counts)
-        merged = {
-            "x": position[:, 0],
-            "y": position[:, 1],
-            "z": position[:, 2],
-            "v_r": np.concatenate([s.radial for s in parts]),
-            "rcs": np.concatenate([s.rcs for s in parts]),
-            "dt": lags.astype(np.float32).astype(np.float64),  # as the index stores a sweep's lag
-            "vx": velocity[:, 0],
-            "vy": velocity[:, 1],
-            "sensor_x": origin[:, 0],
-            "sensor_y": origin[:, 1],
-            "sensor_z": origin[:, 2],
-        }
-        points = np.stack([merged[c] for c in self.columns], axis=1).astype(np.float32)
+        wanted = set(self.columns)
+        merged: dict[str, np.ndarray] = {"v_r": block[:, 6], "rcs": block[:, 7]}
+        position = block[:, 0:3] @ rotation.T + translation
+        merged.update(x=position[:, 0], y=position[:, 1], z=position[:, 2])
+        if wanted & {"vx", "vy"}:
+            velocity = block[:, 3:6] @ rotation[:2].T
+            merged.update(vx=velocity[:, 0], vy=velocity[:, 1])
+        if wanted & {"sensor_x", "sensor_y", "sensor_z", "dt"}:
+            counts = [len(s.block) for s in parts]
+        if wanted & {"sensor_x", "sensor_y", "sensor_z"}:
+            origins = np.stack([s.sensor_to_world[:3, 3] for s in parts]) @ rotation.T + translation
+            origin = np.repeat(origins, counts, axis=0)
+            merged.update(sensor_x=origin[:, 0], sensor_y=origin[:, 1], sensor_z=origin[:, 2])
+        if "dt" in wanted:  # float32 as the index stores a sweep's lag
+            lags = np.array([(time_ns - s.time_ns) * 1e-9 for s in parts], dtype=np.float32)
+            merged["dt"] = np.repeat(lags, counts)
+        points = np.empty((len(block), len(self.columns)), dtype=np.float32)
+        for k, name in enumerate(self.columns):
+            points[:, k] = merged[name]
         if self.point_range is not None:  # on the float32 values, as the batch path crops
-            x, y = merged["x"].astype(np.float32), merged["y"].astype(np.float32)
+            x, y = (
+                points[:, self.columns.index(c)] if c in wanted else position[:, k].astype(np.float32)
+                for k, c in enumerate("xy")
+            )
             x_min, y_min, x_max, y_max = self.point_range
             points = points[(x >= x_min) & (x < x_max) & (y >= y_min) & (y < y_max)]
         return points

@@ -30,6 +30,8 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from radet.data.frames import Frame, FrameSettings
 from radet.data.geometry import invert_pose
 from radet.data.pcd import RadarFileError
@@ -309,8 +311,25 @@ class RecordingFrames:
         except TransformError as error:
             self._fail("no_transform", f"{self.path}: frame {frame_name(time_ns)}: {error}")
             return None
-        points = buffer.frame(time_ns, invert_pose(pose), self.max_wait_ns)
+        for _ in range(len(self.radar_topics) * 16 + 1):  # a bad sweep is dropped by the buffer: build again
+            try:
+                points = buffer.frame(time_ns, invert_pose(pose), self.max_wait_ns)
+                break
+            except SweepError as error:
+                self._fail("bad_sweep", f"{self.path}: {error}")
         return Frame(points, tuple(self.settings.point_features), frame_name(time_ns), pose)
+
+    def sweeps(self) -> Iterator[RadarSweep]:
+        """Every radar sweep of the recording in the order written, mapped to radet's record fields with its
+        extrinsics and ego pose (a bad one raises or, with on_bad_file=skip, is counted and left out)."""
+        for message in self._messages(self.radar_topics):
+            sweep = self._sweep(message)
+            if sweep is not None:
+                yield sweep
+
+    def ego_pose(self, time_ns: int) -> np.ndarray:
+        """The ego pose ``odom_frame -> base_frame`` [4, 4] at ``time_ns`` (TransformError outside /tf)."""
+        return self.tree.lookup(self.odom_frame, self.base_frame, time_ns)
 
     def _iterate(self) -> Iterator[Frame | None]:
         buffer = SweepBuffer(
@@ -324,16 +343,13 @@ class RecordingFrames:
         )
         latest = dict.fromkeys(self.radar_topics, -1)
         pending = 0  # the next frame to build
-        for message in self._messages(self.radar_topics):
-            sweep = self._sweep(message)
-            if sweep is None:
-                continue
+        for sweep in self.sweeps():
             try:
                 buffer.add(sweep)
             except SweepError as error:
                 self._fail("bad_sweep", f"{self.path}: {error}")
                 continue
-            latest[message.topic] = sweep.time_ns
+            latest[sweep.sensor] = sweep.time_ns
             ready = min(latest.values())
             while pending < len(self.times) and self.times[pending] + self.max_wait_ns < ready:
                 yield self._frame(buffer, self.times[pending])
