@@ -1,0 +1,3 @@
+- seed=1
+- model=skpp_dpvcn
+- experiment=truckscenes_embedded

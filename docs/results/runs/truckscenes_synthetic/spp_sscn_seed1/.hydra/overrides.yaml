@@ -1,0 +1,3 @@
+- seed=1
+- model=spp_sscn
+- experiment=truckscenes_embedded
