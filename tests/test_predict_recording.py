@@ -125,7 +125,9 @@ def test_predict_on_the_recording_gives_the_boxes_of_predict_on_the_samples(
     batch = _predict(
         smoke_run, tmp_path / "root", f"input={smoke_run['data_root']}", f"samples=[{','.join(tokens)}]"
     )
-    streamed = _predict(smoke_run, tmp_path / "mcap", f"input={recording}", "frame_times=/keyframes")
+    streamed = _predict(
+        smoke_run, tmp_path / "mcap", f"input={recording}", "frame_times=/keyframes", "output=mcap"
+    )
     assert streamed["frames"] == batch["frames"] == len(tokens) and streamed["skipped"] == {}
     assert streamed["boxes"] == batch["boxes"] > 0
     for sample in scene["samples"]:
@@ -134,6 +136,65 @@ def test_predict_on_the_recording_gives_the_boxes_of_predict_on_the_samples(
         np.testing.assert_allclose(got, expected, rtol=0, atol=1e-6)  # the same frames: the same boxes
         np.testing.assert_array_equal(streamed_record["reference_to_global"], record["reference_to_global"])
         assert streamed_record["points"] == record["points"]
+    _assert_viewer_recording(tmp_path / "mcap")
+
+
+def _decoded(path: Path) -> dict[str, list]:
+    """Every message of a Foxglove MCAP by topic, decoded with protobuf from the file's own schemas."""
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    pool, classes, found = descriptor_pool.DescriptorPool(), {}, {}
+    with open(path, "rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            assert schema.encoding == "protobuf" and channel.message_encoding == "protobuf"
+            if schema.name not in classes:
+                for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+                    try:
+                        pool.Add(file)
+                    except TypeError:  # a file an earlier schema brought
+                        pass
+                classes[schema.name] = message_factory.GetMessageClass(
+                    pool.FindMessageTypeByName(schema.name)
+                )
+            found.setdefault(channel.topic, []).append(
+                (message.log_time, classes[schema.name].FromString(message.data))
+            )
+    return found
+
+
+def _assert_viewer_recording(run: Path) -> None:
+    """output=mcap: per frame a SceneUpdate whose cubes, arrows and texts are the JSON's boxes, a PointCloud
+    of the frame's points and its pose, at the frame's time."""
+    topics = _decoded(run / "detections.mcap")
+    predictions = sorted((run / "predictions").glob("*.json"))
+    assert (
+        len(topics["/radet/detections"])
+        == len(topics["/radet/points"])
+        == len(topics["/tf"])
+        == len(predictions)
+    )
+    for (time_ns, update), (_, cloud), (_, pose), path in zip(
+        topics["/radet/detections"], topics["/radet/points"], topics["/tf"], predictions, strict=True
+    ):
+        record = json.loads(path.read_text())
+        assert time_ns == int(path.stem.replace(".", "")) and update.entities[0].frame_id == "base_link"
+        assert len(update.entities) == len(record["boxes"]) and update.deletions[0].type == 1  # ALL
+        for entity, box in zip(update.entities, record["boxes"], strict=True):
+            (cube,) = entity.cubes
+            position, orientation = cube.pose.position, cube.pose.orientation
+            np.testing.assert_allclose([position.x, position.y, position.z], box["center"], atol=1e-6)
+            np.testing.assert_allclose([cube.size.y, cube.size.x, cube.size.z], box["size"], atol=1e-6)
+            yaw = 2 * np.arctan2(orientation.z, orientation.w)
+            assert abs(np.remainder(yaw - box["yaw"] + np.pi, 2 * np.pi) - np.pi) < 1e-6
+            speed = float(np.hypot(*box["velocity"]))
+            assert [a.shaft_length for a in entity.arrows] == (
+                [pytest.approx(speed, abs=1e-6)] if speed > 0 else []
+            )
+            assert entity.texts[0].text == f"{box['class_name']} {box['score']:.2f}"
+        assert cloud.point_stride * record["points"] == len(cloud.data)
+        assert [f.name for f in cloud.fields][:2] == ["x", "y"]
+        matrix = np.asarray(record["reference_to_global"])
+        np.testing.assert_allclose([pose.translation.x, pose.translation.y], matrix[:2, 3], atol=1e-9)
 
 
 def test_the_streaming_detector_adds_one_sweep_at_a_time_and_detects_the_batch_frames(

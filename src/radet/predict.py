@@ -49,6 +49,7 @@ from radet.data.ros.recording import is_recording
 from radet.errors import ConfigError
 from radet.inference import Detector, FrameDetections
 from radet.paths import config_dir
+from radet.viewer_outputs import OUTPUT_FORMATS, FoxgloveRecording, frame_time_ns
 
 log = logging.getLogger(__name__)
 
@@ -56,6 +57,8 @@ __all__ = ["FrameSource", "main", "open_input", "predict"]
 
 #: The reference frame of a file's boxes (written into every JSON; a dataset sample's: its frames class's).
 FILE_FRAME = "the input file's own frame (its x, y, z axes; m, rad, m/s)"
+#: The viewer's recording of the detections and points (output=mcap).
+MCAP_FILE = "detections.mcap"
 
 
 @dataclass
@@ -69,6 +72,8 @@ class FrameSource:
     description: str
     #: Skips counted by the source itself (a recording's bad messages), merged into the summary's.
     skipped: Mapping[str, int] = field(default_factory=dict)
+    #: The name of the boxes' frame in a viewer's recording (output=mcap).
+    frame_id: str = "frame"
 
     def __len__(self) -> int:
         return len(self.names)
@@ -115,6 +120,7 @@ def open_input(cfg: DictConfig, detector: Detector) -> FrameSource:
             sources=[f"{root}/{version}:{name}" for name in names],
             frame_of_reference=frames.frame_of_reference,
             description=f"{len(frames)} samples of {root} ({version})",
+            frame_id="ego",
         )
     selectors = [k for k, v in (("split", split), ("scenes", scenes), ("samples", samples)) if v]
     if selectors:
@@ -186,6 +192,7 @@ def _recording_source(cfg: DictConfig, root: Path, detector: Detector) -> FrameS
             "reference_to_global; m, rad, m/s)"
         ),
         description=f"{len(frames)} frames of {root} ({len(frames.radar_topics)} radars)",
+        frame_id=frames.base_frame,
         skipped=frames.skipped,
     )
 
@@ -202,6 +209,14 @@ def _check(cfg: DictConfig) -> None:
         raise ConfigError(f"on_bad_file={cfg.on_bad_file} is not one of [error, skip]")
     if int(cfg.batch_size) < 1:
         raise ConfigError(f"batch_size={cfg.batch_size} must be >= 1")
+    unknown = [o for o in _outputs(cfg) if o not in OUTPUT_FORMATS]
+    if unknown:
+        raise ConfigError(f"output={unknown[0]} is not one of {list(OUTPUT_FORMATS)}")
+
+
+def _outputs(cfg: DictConfig) -> list[str]:
+    value = cfg.get("output", "json")
+    return [str(value)] if isinstance(value, str) else [str(v) for v in value]
 
 
 def _record(frame: Frame, detections: FrameDetections, source: FrameSource, k: int, det: Detector) -> dict:
@@ -262,6 +277,10 @@ def predict(cfg: DictConfig) -> dict[str, Any]:
             if (staging / name).is_dir():
                 shutil.rmtree(run_dir / name, ignore_errors=True)  # an earlier run's, in a reused folder
                 os.replace(staging / name, run_dir / name)
+        for name in (MCAP_FILE,):
+            if (staging / name).is_file():
+                os.replace(staging / name, run_dir / name)
+                summary["recording"] = str(run_dir / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     write_metrics(run_dir / "summary.json", summary)
@@ -312,10 +331,20 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
                     detector,
                     float(cfg.plot_score_threshold),
                 )
+            if viewer is not None:
+                viewer.add(
+                    frame_time_ns(source.names[k], k),
+                    source.frame_id,
+                    frame.select(detector.point_features, strict=False),
+                    detector.point_features,
+                    detections,
+                    frame.reference_to_global,
+                )
             boxes += len(detections)
             frames_done += 1
         batch.clear()
 
+    viewer = FoxgloveRecording(out / MCAP_FILE, detector.class_names) if "mcap" in _outputs(cfg) else None
     pending: list[tuple[int, Frame]] = []
     with _progress(bool(cfg.progress), len(source), source.description) as advance:
         for k, load in enumerate(source.loaders):
@@ -334,6 +363,8 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
                 flush(pending)
             advance()
         flush(pending)
+    if viewer is not None:
+        viewer.close()
     seconds = time.perf_counter() - started
     for kind, count in source.skipped.items():
         skipped[kind] = skipped.get(kind, 0) + count

@@ -1,0 +1,172 @@
+"""Predictions as recordings to look at: Foxglove's MCAP schemas (``radet.predict output=mcap``).
+
+One message set per frame, on the input's timeline (a recording's frame times; other inputs: frame k at
+k x 0.1 s from 0, in input order):
+
+- ``/radet/detections``: ``foxglove.SceneUpdate``, one entity per box (``id`` = its rank in the frame):
+  a cube (centre, yaw, size: x = length, y = width, z = height, coloured by class), a velocity arrow from
+  the centre (1 s of travel long, absent for a box at rest) and a text ``<class> <score>``;
+- ``/radet/points``: ``foxglove.PointCloud``, the model's input points (float32 fields x, y, z, v_r, rcs
+  where the model reads them);
+- ``/tf``: ``foxglove.FrameTransform`` ``world -> <frame>`` where the frame's pose is known, so a viewer
+  can follow the ego in a fixed frame.
+
+Boxes and points are in the frame's reference frame (``frame_id``: ``base_link`` for a recording, ``ego``
+for a dataset sample, ``sensor`` for a file). The file is written to a path the caller moves into place, so
+a failed run leaves none.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radet.errors import MissingExtraError
+
+__all__ = ["FoxgloveRecording", "OUTPUT_FORMATS", "frame_time_ns"]
+
+#: ``output=`` values: the JSON predictions always; these add a recording.
+OUTPUT_FORMATS: tuple[str, ...] = ("json", "mcap")
+#: Where frames of an input without times are placed on the timeline.
+FRAME_SPACING_NS = 100_000_000
+#: Box colours by class index (RGBA, 0-1), cycled.
+_PALETTE = (
+    (0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
+    (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81),
+)  # fmt: skip
+
+
+def frame_time_ns(name: str, k: int) -> int:
+    """A frame's place on the timeline (ns): its time where its name is one (``<sec>.<nanosec>``), else
+    k x 0.1 s."""
+    sec, _, nanosec = name.partition(".")
+    if sec.isdigit() and len(nanosec) == 9 and nanosec.isdigit():
+        return int(sec) * 1_000_000_000 + int(nanosec)
+    return k * FRAME_SPACING_NS
+
+
+def _pose(messages: Any, x: float, y: float, z: float, yaw: float) -> Any:
+    """A Foxglove pose at (x, y, z) turned by ``yaw`` about +z."""
+    orientation = messages.Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+    return messages.Pose(position=messages.Vector3(x=x, y=y, z=z), orientation=orientation)
+
+
+class FoxgloveRecording:
+    """An MCAP file of Foxglove messages (see the module docstring); ``add`` per frame, then ``close``."""
+
+    def __init__(self, path: Path, class_names: tuple[str, ...]) -> None:
+        try:
+            import foxglove
+            import foxglove.channels as channels
+            import foxglove.messages as messages
+        except ImportError:
+            raise MissingExtraError(
+                "output=mcap needs the Foxglove SDK (foxglove-sdk): pip install 'radet[ros]'"
+            ) from None
+        self.messages, self.class_names = messages, class_names
+        self.path = Path(path)
+        # Its own context (the SDK's global one may feed other sinks), held: channels close with it.
+        self._context = context = foxglove.Context()
+        self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=context)
+        self._scene = channels.SceneUpdateChannel("/radet/detections", context=context)
+        self._points = channels.PointCloudChannel("/radet/points", context=context)
+        self._tf = channels.FrameTransformChannel("/tf", context=context)
+
+    def add(
+        self,
+        time_ns: int,
+        frame_id: str,
+        points: np.ndarray,
+        columns: tuple[str, ...],
+        detections: Any,
+        pose: np.ndarray | None,
+    ) -> None:
+        """One frame: its points ``[N, F]`` (``columns``), its detections (a FrameDetections) and, where
+        known, its pose ``[4, 4]`` in the world frame."""
+        m = self.messages
+        stamp = m.Timestamp(time_ns // 1_000_000_000, time_ns % 1_000_000_000)
+        entities = []
+        for k in range(len(detections)):
+            x, y, z = (float(v) for v in detections.centers[k])
+            width, length, height = (float(v) for v in detections.sizes[k])
+            label = int(detections.labels[k])
+            r, g, b = _PALETTE[label % len(_PALETTE)]
+            vx, vy = (float(v) for v in detections.velocity[k])
+            speed = math.hypot(vx, vy) if math.isfinite(vx) and math.isfinite(vy) else 0.0
+            arrows = [
+                m.ArrowPrimitive(
+                    pose=_pose(m, x, y, z, math.atan2(vy, vx)),
+                    shaft_length=speed,
+                    shaft_diameter=0.1,
+                    head_length=0.4,
+                    head_diameter=0.3,
+                    color=m.Color(r=r, g=g, b=b, a=1.0),
+                )
+            ]
+            cube = m.CubePrimitive(
+                pose=_pose(m, x, y, z, float(detections.yaw[k])),
+                size=m.Vector3(x=length, y=width, z=height),
+                color=m.Color(r=r, g=g, b=b, a=0.4),
+            )
+            text = m.TextPrimitive(
+                pose=_pose(m, x, y, z + height / 2 + 0.5, 0.0),
+                billboard=True,
+                font_size=12.0,
+                scale_invariant=True,
+                color=m.Color(r=1.0, g=1.0, b=1.0, a=1.0),
+                text=f"{self.class_names[label]} {float(detections.scores[k]):.2f}",
+            )
+            entities.append(
+                m.SceneEntity(
+                    timestamp=stamp,
+                    frame_id=frame_id,
+                    id=str(k),
+                    cubes=[cube],
+                    arrows=arrows if speed > 0 else [],
+                    texts=[text],
+                )
+            )
+        # Boxes of the last frame are replaced: delete everything, then add this frame's.
+        deletions = [m.SceneEntityDeletion(timestamp=stamp, type=m.SceneEntityDeletionType.All)]
+        self._scene.log(m.SceneUpdate(deletions=deletions, entities=entities), log_time=time_ns)
+        wanted = [c for c in ("x", "y", "z", "v_r", "rcs") if c in columns or c == "z"]
+        packed = np.zeros((len(points), len(wanted)), dtype="<f4")
+        for j, name in enumerate(wanted):
+            if name in columns:
+                packed[:, j] = points[:, columns.index(name)]
+        fields = [
+            m.PackedElementField(name=name, offset=4 * j, type=m.PackedElementFieldNumericType.Float32)
+            for j, name in enumerate(wanted)
+        ]
+        self._points.log(
+            m.PointCloud(
+                timestamp=stamp,
+                frame_id=frame_id,
+                pose=m.Pose(position=m.Vector3(), orientation=m.Quaternion(w=1.0)),
+                point_stride=4 * len(wanted),
+                fields=fields,
+                data=packed.tobytes(),
+            ),
+            log_time=time_ns,
+        )
+        if pose is not None:
+            from radet.data.records import matrix_to_quaternion
+
+            w, qx, qy, qz = matrix_to_quaternion(np.asarray(pose)[:3, :3]).tolist()
+            tx, ty, tz = (float(v) for v in np.asarray(pose)[:3, 3])
+            self._tf.log(
+                m.FrameTransform(
+                    timestamp=stamp,
+                    parent_frame_id="world",
+                    child_frame_id=frame_id,
+                    translation=m.Vector3(x=tx, y=ty, z=tz),
+                    rotation=m.Quaternion(x=qx, y=qy, z=qz, w=w),
+                ),
+                log_time=time_ns,
+            )
+
+    def close(self) -> None:
+        self._writer.close()
