@@ -45,9 +45,10 @@ batch_size: 1
 score_threshold: null
 # model.* overrides of the checkpoint's model config, quoted: 'model_overrides=["model.head.nms_iou=0.1"]'.
 model_overrides: []
-# Outputs beside the JSON predictions: json (only those) or mcap (also detections.mcap: the boxes with
+# Outputs beside the JSON predictions: json (only those), mcap (also detections.mcap: the boxes with
 # velocity arrows and class/score, and the input points, as Foxglove SceneUpdate / PointCloud messages on the
-# input's timeline; docs/predict.md says how to open it).
+# input's timeline), rerun (also detections.rrd: points coloured by v_r, boxes, the ego path), or a list:
+# output=[mcap,rerun]. docs/predict.md says how to open each.
 output: json
 # A bird's-eye-view PNG per frame (points by v_r, predictions dashed, ground truth solid where known).
 plot: false

@@ -126,7 +126,7 @@ def test_predict_on_the_recording_gives_the_boxes_of_predict_on_the_samples(
         smoke_run, tmp_path / "root", f"input={smoke_run['data_root']}", f"samples=[{','.join(tokens)}]"
     )
     streamed = _predict(
-        smoke_run, tmp_path / "mcap", f"input={recording}", "frame_times=/keyframes", "output=mcap"
+        smoke_run, tmp_path / "mcap", f"input={recording}", "frame_times=/keyframes", "output=[mcap,rerun]"
     )
     assert streamed["frames"] == batch["frames"] == len(tokens) and streamed["skipped"] == {}
     assert streamed["boxes"] == batch["boxes"] > 0
@@ -137,6 +137,7 @@ def test_predict_on_the_recording_gives_the_boxes_of_predict_on_the_samples(
         np.testing.assert_array_equal(streamed_record["reference_to_global"], record["reference_to_global"])
         assert streamed_record["points"] == record["points"]
     _assert_viewer_recording(tmp_path / "mcap")
+    _assert_rerun_recording(tmp_path / "mcap")
 
 
 def _decoded(path: Path) -> dict[str, list]:
@@ -332,3 +333,39 @@ def test_bad_recordings_get_one_line_or_a_counted_skip(
         smoke_run, tmp_path / "s7", f"input={truncated}", "frame_times=/keyframes", "on_bad_file=skip"
     )
     assert kept["skipped"].get("truncated", 0) >= 1 and 0 < kept["frames"] < 8  # the frames before the damage
+
+
+def _assert_rerun_recording(run: Path) -> None:
+    """output=rerun: per frame the boxes (centres, half sizes, yaw, labels) of the JSON, read back with
+    rerun's own RRD reader, at the frame's time; the points and the ego path beside them."""
+    rrd = pytest.importorskip("rerun.chunk")
+    rows: dict[str, list[dict]] = {}
+    for chunk in rrd.RrdReader(run / "detections.rrd").stream():
+        batch = chunk.to_record_batch()
+        if "time" not in batch.schema.names:
+            continue  # the recording's properties
+        columns = {
+            name: batch.column(name).cast("int64") if name == "time" else batch.column(name)
+            for name in batch.schema.names
+            if name == "time" or ":" in name
+        }
+        values = {name: column.to_pylist() for name, column in columns.items()}
+        rows.setdefault(chunk.entity_path, []).extend(
+            dict(zip(values, row, strict=True)) for row in zip(*values.values(), strict=True)
+        )
+    predictions = sorted((run / "predictions").glob("*.json"))
+    boxes = sorted(rows["/world/ego/boxes"], key=lambda r: r["time"])
+    assert len(boxes) == len(predictions) == len(rows["/world/ego/points"]) == len(rows["/world/ego_path"])
+    for row, path in zip(boxes, predictions, strict=True):
+        record = json.loads(path.read_text())
+        assert row["time"] == int(path.stem.replace(".", ""))  # ns on the timeline
+        assert len(row["Boxes3D:centers"]) == len(record["boxes"])
+        for k, box in enumerate(record["boxes"]):
+            np.testing.assert_allclose(row["Boxes3D:centers"][k], box["center"], atol=1e-5)
+            width, length, height = box["size"]
+            np.testing.assert_allclose(
+                row["Boxes3D:half_sizes"][k], [length / 2, width / 2, height / 2], atol=1e-5
+            )
+            qx, qy, qz, qw = row["Boxes3D:quaternions"][k]
+            assert abs(np.remainder(2 * np.arctan2(qz, qw) - box["yaw"] + np.pi, 2 * np.pi) - np.pi) < 1e-5
+            assert row["Boxes3D:labels"][k] == f"{box['class_name']} {box['score']:.2f}"

@@ -49,7 +49,7 @@ from radet.data.ros.recording import is_recording
 from radet.errors import ConfigError
 from radet.inference import Detector, FrameDetections
 from radet.paths import config_dir
-from radet.viewer_outputs import OUTPUT_FORMATS, FoxgloveRecording, frame_time_ns
+from radet.viewer_outputs import OUTPUT_FILES, OUTPUT_FORMATS, frame_time_ns, viewer_recording
 
 log = logging.getLogger(__name__)
 
@@ -57,8 +57,6 @@ __all__ = ["FrameSource", "main", "open_input", "predict"]
 
 #: The reference frame of a file's boxes (written into every JSON; a dataset sample's: its frames class's).
 FILE_FRAME = "the input file's own frame (its x, y, z axes; m, rad, m/s)"
-#: The viewer's recording of the detections and points (output=mcap).
-MCAP_FILE = "detections.mcap"
 
 
 @dataclass
@@ -277,10 +275,10 @@ def predict(cfg: DictConfig) -> dict[str, Any]:
             if (staging / name).is_dir():
                 shutil.rmtree(run_dir / name, ignore_errors=True)  # an earlier run's, in a reused folder
                 os.replace(staging / name, run_dir / name)
-        for name in (MCAP_FILE,):
+        for kind, name in OUTPUT_FILES.items():
             if (staging / name).is_file():
                 os.replace(staging / name, run_dir / name)
-                summary["recording"] = str(run_dir / name)
+                summary[f"{kind}_recording"] = str(run_dir / name)
     finally:
         shutil.rmtree(staging, ignore_errors=True)
     write_metrics(run_dir / "summary.json", summary)
@@ -331,7 +329,7 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
                     detector,
                     float(cfg.plot_score_threshold),
                 )
-            if viewer is not None:
+            for viewer in viewers:
                 viewer.add(
                     frame_time_ns(source.names[k], k),
                     source.frame_id,
@@ -344,7 +342,11 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
             frames_done += 1
         batch.clear()
 
-    viewer = FoxgloveRecording(out / MCAP_FILE, detector.class_names) if "mcap" in _outputs(cfg) else None
+    viewers = [
+        viewer_recording(kind, out / OUTPUT_FILES[kind], detector.class_names)
+        for kind in _outputs(cfg)
+        if kind in OUTPUT_FILES
+    ]
     pending: list[tuple[int, Frame]] = []
     with _progress(bool(cfg.progress), len(source), source.description) as advance:
         for k, load in enumerate(source.loaders):
@@ -363,7 +365,7 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
                 flush(pending)
             advance()
         flush(pending)
-    if viewer is not None:
+    for viewer in viewers:
         viewer.close()
     seconds = time.perf_counter() - started
     for kind, count in source.skipped.items():

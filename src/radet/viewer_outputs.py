@@ -1,4 +1,5 @@
-"""Predictions as recordings to look at: Foxglove's MCAP schemas (``radet.predict output=mcap``).
+"""Predictions as recordings to look at: Foxglove's MCAP schemas (``radet.predict output=mcap``) and a rerun
+recording (``output=rerun``).
 
 One message set per frame, on the input's timeline (a recording's frame times; other inputs: frame k at
 k x 0.1 s from 0, in input order):
@@ -10,6 +11,12 @@ k x 0.1 s from 0, in input order):
   where the model reads them);
 - ``/tf``: ``foxglove.FrameTransform`` ``world -> <frame>`` where the frame's pose is known, so a viewer
   can follow the ego in a fixed frame.
+
+``output=rerun`` writes ``detections.rrd`` on the timeline ``time``: ``world/ego`` the frame's pose (a
+``Transform3D``, where known), under it ``points`` (``Points3D``, coloured by v_r: blue towards the sensor,
+red away, grey at rest, saturated at 10 m/s), ``boxes`` (``Boxes3D``: centres, half sizes, yaw, class ids,
+``<class> <score>`` labels) and ``velocity`` (``Arrows3D`` of 1 s of travel), and ``world/ego_path`` the
+ego's positions so far (``LineStrips3D``).
 
 Boxes and points are in the frame's reference frame (``frame_id``: ``base_link`` for a recording, ``ego``
 for a dataset sample, ``sensor`` for a file). The file is written to a path the caller moves into place, so
@@ -26,10 +33,12 @@ import numpy as np
 
 from radet.errors import MissingExtraError
 
-__all__ = ["FoxgloveRecording", "OUTPUT_FORMATS", "frame_time_ns"]
+__all__ = ["FoxgloveRecording", "OUTPUT_FORMATS", "RerunRecording", "frame_time_ns", "viewer_recording"]
 
 #: ``output=`` values: the JSON predictions always; these add a recording.
-OUTPUT_FORMATS: tuple[str, ...] = ("json", "mcap")
+OUTPUT_FORMATS: tuple[str, ...] = ("json", "mcap", "rerun")
+#: The file each recording output writes into the run folder.
+OUTPUT_FILES: dict[str, str] = {"mcap": "detections.mcap", "rerun": "detections.rrd"}
 #: Where frames of an input without times are placed on the timeline.
 FRAME_SPACING_NS = 100_000_000
 #: Box colours by class index (RGBA, 0-1), cycled.
@@ -170,3 +179,92 @@ class FoxgloveRecording:
 
     def close(self) -> None:
         self._writer.close()
+
+
+def velocity_colours(v_r: np.ndarray) -> np.ndarray:
+    """RGB uint8 [N, 3] of radial velocities (m/s): blue towards the sensor, red away, grey at rest."""
+    t = np.clip(np.asarray(v_r, dtype=np.float64) / 10.0, -1.0, 1.0)[:, None]
+    grey, red, blue = np.array([150.0, 150, 150]), np.array([220.0, 40, 30]), np.array([30.0, 80, 220])
+    return np.where(t >= 0, grey + t * (red - grey), grey - t * (blue - grey)).astype(np.uint8)
+
+
+class RerunRecording:
+    """A rerun ``.rrd`` recording (see the module docstring); ``add`` per frame, then ``close``."""
+
+    def __init__(self, path: Path, class_names: tuple[str, ...]) -> None:
+        try:
+            import rerun as rr
+        except ImportError:
+            raise MissingExtraError("output=rerun needs rerun-sdk: pip install 'radet[rerun]'") from None
+        self.rr, self.class_names, self.path = rr, class_names, Path(path)
+        self._stream = rr.RecordingStream("radet-predict")
+        self._stream.save(str(self.path))
+        self._path: list[list[float]] = []
+
+    def add(
+        self,
+        time_ns: int,
+        frame_id: str,
+        points: np.ndarray,
+        columns: tuple[str, ...],
+        detections: Any,
+        pose: np.ndarray | None,
+    ) -> None:
+        rr, stream = self.rr, self._stream
+        stream.set_time("time", timestamp=np.datetime64(int(time_ns), "ns"))
+        if pose is not None:
+            from radet.data.records import matrix_to_quaternion
+
+            w, qx, qy, qz = matrix_to_quaternion(np.asarray(pose)[:3, :3]).tolist()
+            translation = np.asarray(pose, dtype=np.float64)[:3, 3]
+            stream.log(
+                "world/ego",
+                rr.Transform3D(translation=translation, quaternion=rr.Quaternion(xyzw=[qx, qy, qz, w])),
+            )
+            self._path.append(translation.tolist())
+            stream.log("world/ego_path", rr.LineStrips3D([self._path]))
+        xyz = np.zeros((len(points), 3), dtype=np.float32)
+        for j, name in enumerate("xyz"):
+            if name in columns:
+                xyz[:, j] = points[:, columns.index(name)]
+        colours = velocity_colours(points[:, columns.index("v_r")]) if "v_r" in columns else None
+        stream.log("world/ego/points", rr.Points3D(xyz, colors=colours))
+        sizes = np.asarray(detections.sizes, dtype=np.float32).reshape(-1, 3)
+        yaw = np.asarray(detections.yaw, dtype=np.float64)
+        quaternions = [
+            rr.Quaternion(xyzw=[0.0, 0.0, float(np.sin(a / 2)), float(np.cos(a / 2))]) for a in yaw
+        ]
+        labels = [
+            f"{self.class_names[int(c)]} {float(s):.2f}"
+            for c, s in zip(detections.labels, detections.scores, strict=True)
+        ]
+        stream.log(
+            "world/ego/boxes",
+            rr.Boxes3D(
+                centers=np.asarray(detections.centers, dtype=np.float32).reshape(-1, 3),
+                half_sizes=sizes[:, [1, 0, 2]] / 2,  # (length, width, height) / 2 along the box's x, y, z
+                quaternions=quaternions,
+                class_ids=np.asarray(detections.labels, dtype=np.uint16),
+                labels=labels,
+            ),
+        )
+        velocity = np.zeros((len(detections), 3), dtype=np.float32)
+        velocity[:, :2] = np.nan_to_num(np.asarray(detections.velocity, dtype=np.float32).reshape(-1, 2))
+        stream.log(
+            "world/ego/velocity",
+            rr.Arrows3D(
+                origins=np.asarray(detections.centers, dtype=np.float32).reshape(-1, 3), vectors=velocity
+            ),
+        )
+
+    def close(self) -> None:
+        self._stream.flush()
+        if hasattr(self._stream, "disconnect"):
+            self._stream.disconnect()
+
+
+def viewer_recording(
+    kind: str, path: Path, class_names: tuple[str, ...]
+) -> FoxgloveRecording | RerunRecording:
+    """The recording output ``kind`` (``mcap`` or ``rerun``) writing to ``path``."""
+    return (FoxgloveRecording if kind == "mcap" else RerunRecording)(path, class_names)
