@@ -49,7 +49,7 @@ from radet.data.ros.recording import is_recording
 from radet.errors import ConfigError
 from radet.inference import Detector, FrameDetections
 from radet.paths import config_dir
-from radet.viewer_outputs import OUTPUT_FILES, OUTPUT_FORMATS, frame_time_ns, viewer_recording
+from radet.viewer_outputs import OUTPUT_FILES, OUTPUT_FORMATS, ViewedFrame, frame_time_ns, viewer_recording
 
 log = logging.getLogger(__name__)
 
@@ -331,12 +331,14 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
                 )
             for viewer in viewers:
                 viewer.add(
-                    frame_time_ns(source.names[k], k),
-                    source.frame_id,
-                    frame.select(detector.point_features, strict=False),
-                    detector.point_features,
-                    detections,
-                    frame.reference_to_global,
+                    ViewedFrame(
+                        frame_time_ns(source.names[k], k),
+                        source.frame_id,
+                        frame.select(detector.point_features, strict=False),
+                        detector.point_features,
+                        detections,
+                        frame.reference_to_global,
+                    )
                 )
             boxes += len(detections)
             frames_done += 1

@@ -26,6 +26,7 @@ a failed run leaves none.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -33,7 +34,14 @@ import numpy as np
 
 from radet.errors import MissingExtraError
 
-__all__ = ["FoxgloveRecording", "OUTPUT_FORMATS", "RerunRecording", "frame_time_ns", "viewer_recording"]
+__all__ = [
+    "OUTPUT_FORMATS",
+    "FoxgloveRecording",
+    "RerunRecording",
+    "ViewedFrame",
+    "frame_time_ns",
+    "viewer_recording",
+]
 
 #: ``output=`` values: the JSON predictions always; these add a recording.
 OUTPUT_FORMATS: tuple[str, ...] = ("json", "mcap", "rerun")
@@ -46,6 +54,25 @@ _PALETTE = (
     (0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74),
     (0.55, 0.34, 0.29), (0.89, 0.47, 0.76), (0.5, 0.5, 0.5), (0.74, 0.74, 0.13), (0.09, 0.75, 0.81),
 )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class ViewedFrame:
+    """What a viewer's recording shows of one frame.
+
+    Attributes:
+        time_ns: its place on the timeline (ns). frame_id: the name of its reference frame.
+        points: float32 ``[N, F]`` the model's input, columns ``columns``, in that frame.
+        detections: its :class:`~radet.inference.FrameDetections`, in that frame.
+        pose: ``[4, 4]`` the frame's pose in the world frame, or None.
+    """
+
+    time_ns: int
+    frame_id: str
+    points: np.ndarray
+    columns: tuple[str, ...]
+    detections: Any
+    pose: np.ndarray | None
 
 
 def frame_time_ns(name: str, k: int) -> int:
@@ -84,17 +111,10 @@ class FoxgloveRecording:
         self._points = channels.PointCloudChannel("/radet/points", context=context)
         self._tf = channels.FrameTransformChannel("/tf", context=context)
 
-    def add(
-        self,
-        time_ns: int,
-        frame_id: str,
-        points: np.ndarray,
-        columns: tuple[str, ...],
-        detections: Any,
-        pose: np.ndarray | None,
-    ) -> None:
-        """One frame: its points ``[N, F]`` (``columns``), its detections (a FrameDetections) and, where
-        known, its pose ``[4, 4]`` in the world frame."""
+    def add(self, frame: ViewedFrame) -> None:
+        """One frame's messages."""
+        time_ns, frame_id, points, columns = frame.time_ns, frame.frame_id, frame.points, frame.columns
+        detections, pose = frame.detections, frame.pose
         m = self.messages
         stamp = m.Timestamp(time_ns // 1_000_000_000, time_ns % 1_000_000_000)
         entities = []
@@ -201,15 +221,10 @@ class RerunRecording:
         self._stream.save(str(self.path))
         self._path: list[list[float]] = []
 
-    def add(
-        self,
-        time_ns: int,
-        frame_id: str,
-        points: np.ndarray,
-        columns: tuple[str, ...],
-        detections: Any,
-        pose: np.ndarray | None,
-    ) -> None:
+    def add(self, frame: ViewedFrame) -> None:
+        """One frame's entities."""
+        points, columns, detections, pose = frame.points, frame.columns, frame.detections, frame.pose
+        time_ns = frame.time_ns
         rr, stream = self.rr, self._stream
         stream.set_time("time", timestamp=np.datetime64(int(time_ns), "ns"))
         if pose is not None:
