@@ -35,7 +35,13 @@ import numpy as np
 from radet.data.frames import Frame, FrameSettings
 from radet.data.geometry import invert_pose
 from radet.data.pcd import RadarFileError
-from radet.data.ros.fields import FieldError, field_mapping, has_state_fields, sweep_records
+from radet.data.ros.fields import (
+    FieldError,
+    field_mapping,
+    has_state_fields,
+    needs_sensor_velocity,
+    sweep_records,
+)
 from radet.data.ros.messages import (
     ODOMETRY,
     POINT_CLOUD2,
@@ -108,6 +114,7 @@ class RecordingFrames:
         self.skipped: Counter[str] = Counter()
         self.odom_frame, self.base_frame = odom_frame, base_frame
         self.mapping = field_mapping(fields)
+        self._relative = needs_sensor_velocity(self.mapping)
         self.max_wait_ns = int(round(float(max_wait) * 1e9))
         if self.max_wait_ns < 0:
             raise ConfigError(f"max_wait={max_wait} must be >= 0 s")
@@ -288,8 +295,9 @@ class RecordingFrames:
         time_ns = stamp_ns(message.decoded.header.stamp)
         where = self._where(message.topic, time_ns)
         try:
-            records = sweep_records(point_cloud_records(message.decoded), self.mapping)
             frame_id = message.decoded.header.frame_id
+            velocity = self._sensor_velocity(frame_id, time_ns) if self._relative else None
+            records = sweep_records(point_cloud_records(message.decoded), self.mapping, velocity)
             return RadarSweep(
                 message.topic,
                 time_ns,
@@ -304,6 +312,30 @@ class RecordingFrames:
         except TransformError as error:
             self._fail("no_transform", f"{where}: {error}")
         return None
+
+    def _sensor_velocity(self, frame_id: str, time_ns: int, half_step_ns: int = 10_000_000) -> np.ndarray:
+        """The sensor's velocity over ground in its own frame at ``time_ns`` (m/s [3]): the central
+        difference of its position in ``odom_frame`` over 20 ms (one-sided at the ends of ``/tf``)."""
+
+        def position(t: int) -> np.ndarray | None:
+            try:
+                return self.tree.lookup(self.odom_frame, frame_id, t)[:3, 3]
+            except TransformError:
+                return None
+
+        before, after = time_ns - half_step_ns, time_ns + half_step_ns
+        early, late = position(before), position(after)
+        if early is None:
+            early, before = position(time_ns), time_ns
+        if late is None:
+            late, after = position(time_ns), time_ns
+        if early is None or late is None or after == before:
+            raise TransformError(
+                f"no ego motion around {time_ns * 1e-9:.6f} s to compensate the range rate of {frame_id!r}"
+            )
+        world = (late - early) / ((after - before) * 1e-9)
+        rotation = self.tree.lookup(self.odom_frame, frame_id, time_ns)[:3, :3]
+        return rotation.T @ world
 
     def _frame(self, buffer: SweepBuffer, time_ns: int) -> Frame | None:
         try:
