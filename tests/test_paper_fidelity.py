@@ -189,3 +189,21 @@ def test_kppillars_rows_say_whose_each_choice_is_and_hold_in_the_config() -> Non
     sigmas = [conv.sigma for conv in model.renderer.point_stage.convs]
     assert sigmas == pytest.approx([1.2 / 2.5 * r for r in (1.0, 1.5, 2.0)])
     assert all(conv.max_neighbors is None for conv in model.renderer.point_stage.convs)
+
+
+def test_the_velocity_weight_is_ours_and_centerpoints_is_one_override_away() -> None:
+    """docs/paper.md's row for ``model.head.code_weights`` says whose the default is and why; the default
+    composes for every variant and the Table II models, and the override gives CenterPoint's weights back."""
+    text = DOC.read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| regression loss weight per value"))
+    assert "`model.head.code_weights`" in row and "| ours, because" in row
+    override = re.search(r"`'(model\.head\.code_weights=\[[^\]]+\])'`", row).group(1)
+    for variant in (*VARIANTS, "pointpillars", "kppillarsbev"):
+        cfg = compose("train", [f"model={variant}", "paths.data_dir=/nonexistent"])
+        assert list(cfg.model.head.code_weights) == [1.0] * 10, variant
+    paper = compose("train", ["model=skpp_dpvcn", override, "paths.data_dir=/nonexistent"])
+    assert list(paper.model.head.code_weights) == [1.0] * 8 + [0.2, 0.2]
+    # The sweeps recorded before the change keep their weights, so their tables compare like with like.
+    for experiment in ("truckscenes_embedded", "velocity"):
+        cfg = compose("train", [f"experiment={experiment}", "paths.data_dir=/nonexistent"])
+        assert list(cfg.model.head.code_weights) == [1.0] * 8 + [0.2, 0.2], experiment

@@ -12,6 +12,11 @@ defaults:
 
 task_name: truckscenes
 resume: true
+# The sweep's recorded jobs (docs/results/runs/truckscenes_synthetic) were trained with CenterPoint's 0.2 for
+# the velocity: kept for its remaining seeds, so that the table compares like with like.
+model:
+  head:
+    code_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2]
 
 callbacks:
   progress_bar: null  # a background sweep's log: no live bar

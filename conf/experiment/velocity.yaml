@@ -16,6 +16,12 @@ defaults:
 
 task_name: velocity
 resume: true
+# The input sets as recorded (docs/results/embedded_velocity.md): at CenterPoint's 0.2 for the velocity, the
+# default before the weight study; its weight-1 rows add
+#   'model.head.code_weights=[1,1,1,1,1,1,1,1,1,1]' 'hydra.sweep.subdir=${inputs}_weight1_seed${seed}'
+model:
+  head:
+    code_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2]
 inputs: paper
 velocity_inputs:
   paper: [x, y, v_r, rcs]

@@ -14,7 +14,11 @@ branches:
 hidden_channels: 64
 heatmap_weight: 1.0
 regression_weight: 0.25
-code_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2]
+# L1 weight per regression value (offset 2, z, log size 3, sin/cos yaw, velocity 2): 1.0 each. CenterPoint's
+# 0.2 for the velocity gave car AVE 3.08 m/s (0.88 of predicting zero) against 1.19 at 1.0, AP unchanged
+# within the seeds' spread (docs/paper.md, docs/results/embedded_velocity.md); runs before 2026-12-22 used it:
+# 'model.head.code_weights=[1,1,1,1,1,1,1,1,0.2,0.2]'.
+code_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0]
 score_threshold: 0.1
 top_k: 500
 nms_iou: 0.2

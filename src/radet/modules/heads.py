@@ -90,7 +90,7 @@ class SparseCenterHead(nn.Module):
         hidden_channels: int = 64,
         heatmap_weight: float = 1.0,
         regression_weight: float = 0.25,
-        code_weights: Sequence[float] = (1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 0.2, 0.2),
+        code_weights: Sequence[float] = (1.0,) * 10,
         score_threshold: float = 0.1,
         top_k: int = 500,
         nms_iou: float = 0.2,
