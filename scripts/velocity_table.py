@@ -48,8 +48,9 @@ def _cell(values: list[float], digits: int) -> str:
     return f"{statistics.fmean(values):.{digits}f} ± {spread}"
 
 
-def table(sweep: Path, split: str = "val") -> tuple[list[str], int]:
-    """The table's lines and how many jobs it holds."""
+def table(sweep: Path, split: str = "val", label: str = "inputs") -> tuple[list[str], int]:
+    """The table's lines and how many jobs it holds; ``label`` heads the first column (what the job folders'
+    ``<name>_seed<seed>`` names: the input set, or the model of an evaluation per checkpoint)."""
     rows: dict[str, list[tuple[dict, dict]]] = {}
     missing = []
     for job in sorted(p for p in sweep.iterdir() if p.is_dir() and _JOB.match(p.name)):
@@ -61,7 +62,7 @@ def table(sweep: Path, split: str = "val") -> tuple[list[str], int]:
         rows.setdefault(_JOB.match(job.name)["inputs"], []).append((metrics, metrics["velocity"]))
     listed = [name for name in _sweep_order(sweep) if name in rows]
     order = listed + sorted(set(rows) - set(listed))  # rows of other sweeps in the folder after the listed
-    headers = ["inputs", "seeds", *(header for header, _, _ in COLUMNS)]
+    headers = [label, "seeds", *(header for header, _, _ in COLUMNS)]
     lines = ["| " + " | ".join(headers) + " |", "|" + "---|" * len(headers)]
     for inputs in order:
         cells = []
@@ -97,11 +98,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("sweep", type=Path, help="the sweep folder (logs/velocity/synthetic)")
     parser.add_argument("--out", type=Path, help="write the table here too")
     parser.add_argument("--split", default="val")
+    parser.add_argument("--label", default="inputs", help="the first column's header (e.g. model)")
     args = parser.parse_args(argv)
     if not args.sweep.is_dir():
         print(f"error: {args.sweep} is not a folder", file=sys.stderr)
         return 2
-    lines, count = table(args.sweep, args.split)
+    lines, count = table(args.sweep, args.split, args.label)
     text = "\n".join(lines) + "\n"
     print(text, end="")
     if args.out is not None:
