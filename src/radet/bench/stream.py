@@ -44,9 +44,14 @@ def _settings(args: argparse.Namespace) -> FrameSettings:
 
 
 def _rebuild(
-    sweeps: list[RadarSweep], chosen: dict[str, list[int]], time_ns: int, world_to_ego: np.ndarray, settings
+    by_key: dict[tuple[str, int], RadarSweep],
+    chosen: dict[str, list[int]],
+    time_ns: int,
+    world_to_ego: np.ndarray,
+    settings: FrameSettings,
 ) -> np.ndarray:
-    by_key = {(s.sensor, s.time_ns): s for s in sweeps}
+    """The frame re-aggregated from the in-memory records of its sweeps (``by_key``: (sensor, stamp) ->
+    sweep, built once outside the timing)."""
     parts = []
     for sensor, times in chosen.items():
         for stamp in times:
@@ -66,6 +71,7 @@ def measure(
     if scale > 1:  # denser radars: each sweep's returns repeated
         sweeps = [replace(s, records=np.tile(s.records, scale)) for s in sweeps]
     order = frames.radar_topics
+    by_key = {(s.sensor, s.time_ns): s for s in sweeps}
     stream_ms: list[float] = []
     rebuild_ms: list[float] = []
     disagree = 0
@@ -91,7 +97,7 @@ def measure(
             stream_ms.append(1e3 * (time.perf_counter() - tic))
             chosen = buffer.selection(time_ns, wait)
             tic = time.perf_counter()
-            rebuilt = _rebuild(sweeps, chosen, time_ns, world_to_ego, settings)
+            rebuilt = _rebuild(by_key, chosen, time_ns, world_to_ego, settings)
             rebuild_ms.append(1e3 * (time.perf_counter() - tic))
             same = rebuilt.shape == streamed.shape and np.allclose(rebuilt, streamed, rtol=0, atol=1e-9)
             disagree += not same
