@@ -126,7 +126,7 @@ class SweepBuffer:
         self._evicted: dict[str, int] = {}  # per radar, the stamp of the newest sweep dropped
         self._pending: list[_WorldSweep] = []  # added since the last frame, not yet processed
         self._fields = SWEEP_FIELDS + (STATE_FIELDS if state_filter is not None else ())
-        self._checked: set[np.dtype] = set()  # record layouts seen to have the fields
+        self._checked: dict[int, np.dtype] = {}  # record layouts seen to have the fields, by id
 
     def _queue(self, sensor: str) -> deque[_WorldSweep]:
         if sensor not in self._sweeps:
@@ -147,7 +147,9 @@ class SweepBuffer:
             found when the sweep is processed, by the next :meth:`frame`).
         """
         records = sweep.records
-        if records.dtype not in self._checked:
+        if (
+            id(records.dtype) not in self._checked
+        ):  # by identity: hashing a structured dtype costs microseconds
             names = records.dtype.names or ()
             missing = [f for f in self._fields if f not in names]
             if missing:
@@ -155,7 +157,9 @@ class SweepBuffer:
                     f"{sweep.sensor} at {sweep.time_ns * 1e-9:.6f} s: the sweep has no field {missing[0]!r} "
                     f"(fields {list(names)})"
                 )
-            self._checked.add(records.dtype)
+            if len(self._checked) > 64:  # records of new layouts each time: check each, hold none
+                self._checked.clear()
+            self._checked[id(records.dtype)] = records.dtype  # held, so the id stays its
         queue, times = self._queue(sweep.sensor), self._times[sweep.sensor]
         if times and sweep.time_ns <= times[-1]:
             raise SweepError(

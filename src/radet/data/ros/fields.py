@@ -23,6 +23,7 @@ Presets: a dataset's radar layout under the dataset's name (its :class:`~radet.d
 from __future__ import annotations
 
 from collections.abc import Mapping
+from functools import lru_cache
 from importlib import import_module
 
 import numpy as np
@@ -100,6 +101,12 @@ def has_state_fields(mapping: Mapping[str, str]) -> bool:
     return all(k in mapping for k in STATE_FIELDS)
 
 
+@lru_cache(maxsize=16)
+def _record_dtype(states: tuple[tuple[str, str], ...]) -> np.dtype:
+    """radet's record layout (one object per layout: the buffer checks a layout once, by identity)."""
+    return np.dtype([(f, "<f8") for f in SWEEP_FIELDS] + list(states))
+
+
 def sweep_records(
     records: np.ndarray, mapping: Mapping[str, str], sensor_velocity: np.ndarray | None = None
 ) -> np.ndarray:
@@ -118,10 +125,8 @@ def sweep_records(
     if missing:
         raise FieldError(f"no field {missing[0]!r} (the message's fields: {', '.join(names)}; check fields=)")
     states = [k for k in STATE_FIELDS if k in mapping]
-    dtype = np.dtype(
-        [(f, "<f8") for f in SWEEP_FIELDS] + [(f, records.dtype[mapping[f]].str) for f in states]
-    )
-    out = np.zeros(len(records), dtype=dtype)
+    layout = _record_dtype(tuple((f, records.dtype[mapping[f]].str) for f in states))
+    out = np.zeros(len(records), dtype=layout)
     for target in ("x", "y", "z", "rcs", *_VELOCITY_FIELDS):
         if target in mapping:
             out[target] = records[mapping[target]]
