@@ -10,14 +10,20 @@ Config: ``conf/predict.yaml``.
   checkpoint's columns, sweeps, filters and minimum distance), boxes in the sample's reference frame (the
   JSON names it and gives its pose in the global frame);
 - a frame file or a folder of them, one frame per file: ``.npy`` ``[N, F]``, ``.bin`` float32 rows of
-  ``columns``, ``.pcd`` (:func:`radet.data.frames.read_frame_file`); boxes in the file's own frame.
+  ``columns``, ``.pcd`` (:func:`radet.data.frames.read_frame_file`); boxes in the file's own frame;
+- a ROS 2 recording (an ``.mcap`` file or a rosbag2 folder of MCAP storage) with ``radar_topics=``,
+  ``fields=``, ``odom_frame=`` / ``base_frame=`` or ``odometry_topic=``, and ``frame_times=``, ``rate_hz=`` or
+  ``reference_radar=`` (:class:`radet.data.ros.frames.RecordingFrames`): each frame the radars' last sweeps
+  re-anchored to the ego pose at its time, as the training data aggregates them; boxes in ``base_frame`` at
+  that time (docs/predict.md).
 
 Writes into the run folder (``logs/predict/runs/<date>_<time>``): ``predictions/<frame>.json`` per frame
 (boxes: center, size w/l/h, yaw, velocity, score, label, class_name), ``plots/<frame>.png`` with
-``plot=true``, and ``summary.json`` (frames, boxes, skips, frames/s). Each file is written whole or not at
-all, and the run's outputs only when the run succeeds (they are staged in ``.predict-partial/`` and moved
-into place at the end). A progress bar runs on stderr; frames/s are printed at the end (end to end, and
-the model alone).
+``plot=true``, ``detections.mcap`` (Foxglove) / ``detections.rrd`` (rerun) with ``output=mcap`` / ``rerun``
+(:mod:`radet.viewer_outputs`), and ``summary.json`` (frames, boxes, skips, frames/s). Each file is written
+whole or not at all, and the run's outputs only when the run succeeds (they are staged in
+``.predict-partial/`` and moved into place at the end). A progress bar runs on stderr; frames/s are printed
+at the end (end to end, and the model alone).
 
 Bad input (an unreadable file, a column count that does not match ``columns``, an empty or non-finite
 frame, an unreadable radar file of a sample) ends the run with one line naming the file, or with
