@@ -1,0 +1,4 @@
+- seed=1
+- inputs=dt
+- experiment=velocity
+- model.head.code_weights=[1,1,1,1,1,1,1,1,1,1]
