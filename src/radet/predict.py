@@ -55,7 +55,7 @@ from radet.data.ros.recording import is_recording
 from radet.errors import ConfigError
 from radet.inference import Detector, FrameDetections
 from radet.paths import config_dir
-from radet.viewer_outputs import OUTPUT_FILES, OUTPUT_FORMATS, ViewedFrame, frame_time_ns, viewer_recording
+from radet.viewer_outputs import FRAME_SPACING_NS, OUTPUT_FILES, OUTPUT_FORMATS, ViewedFrame, viewer_recording
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +78,8 @@ class FrameSource:
     skipped: Mapping[str, int] = field(default_factory=dict)
     #: The name of the boxes' frame in a viewer's recording (output=mcap).
     frame_id: str = "frame"
+    #: Each frame's time (ns) where the input has a timeline (a recording), else None.
+    times: list[int] | None = None
 
     def __len__(self) -> int:
         return len(self.names)
@@ -197,6 +199,7 @@ def _recording_source(cfg: DictConfig, root: Path, detector: Detector) -> FrameS
         ),
         description=f"{len(frames)} frames of {root} ({len(frames.radar_topics)} radars)",
         frame_id=frames.base_frame,
+        times=frames.times,
         skipped=frames.skipped,
     )
 
@@ -338,7 +341,7 @@ def _predict_frames(cfg: DictConfig, detector: Detector, source: FrameSource, ou
             for viewer in viewers:
                 viewer.add(
                     ViewedFrame(
-                        frame_time_ns(source.names[k], k),
+                        source.times[k] if source.times is not None else k * FRAME_SPACING_NS,
                         source.frame_id,
                         frame.select(detector.point_features, strict=False),
                         detector.point_features,

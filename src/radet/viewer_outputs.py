@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from radet.data.records import matrix_to_quaternion
 from radet.errors import MissingExtraError
 
 __all__ = [
@@ -39,7 +40,6 @@ __all__ = [
     "FoxgloveRecording",
     "RerunRecording",
     "ViewedFrame",
-    "frame_time_ns",
     "viewer_recording",
 ]
 
@@ -73,15 +73,6 @@ class ViewedFrame:
     columns: tuple[str, ...]
     detections: Any
     pose: np.ndarray | None
-
-
-def frame_time_ns(name: str, k: int) -> int:
-    """A frame's place on the timeline (ns): its time where its name is one (``<sec>.<nanosec>``), else
-    k x 0.1 s."""
-    sec, _, nanosec = name.partition(".")
-    if sec.isdigit() and len(nanosec) == 9 and nanosec.isdigit():
-        return int(sec) * 1_000_000_000 + int(nanosec)
-    return k * FRAME_SPACING_NS
 
 
 def _pose(messages: Any, x: float, y: float, z: float, yaw: float) -> Any:
@@ -182,8 +173,6 @@ class FoxgloveRecording:
             log_time=time_ns,
         )
         if pose is not None:
-            from radet.data.records import matrix_to_quaternion
-
             w, qx, qy, qz = matrix_to_quaternion(np.asarray(pose)[:3, :3]).tolist()
             tx, ty, tz = (float(v) for v in np.asarray(pose)[:3, 3])
             self._tf.log(
@@ -228,8 +217,6 @@ class RerunRecording:
         rr, stream = self.rr, self._stream
         stream.set_time("time", timestamp=np.datetime64(int(time_ns), "ns"))
         if pose is not None:
-            from radet.data.records import matrix_to_quaternion
-
             w, qx, qy, qz = matrix_to_quaternion(np.asarray(pose)[:3, :3]).tolist()
             translation = np.asarray(pose, dtype=np.float64)[:3, 3]
             stream.log(

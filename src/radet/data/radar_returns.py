@@ -46,6 +46,22 @@ def member(values: np.ndarray, allowed: tuple[int, ...]) -> np.ndarray:
     return np.isin(values, allowed, kind="table")
 
 
+def concatenated_fields(parts: Sequence[np.ndarray]) -> Callable[[str], np.ndarray]:
+    """A field of structured arrays ``parts`` concatenated, by name: one concatenation of the raw records
+    when they share one layout (the usual case; concatenating structured arrays would promote field by field),
+    else field by field. Layouts are compared by identity first: hashing or comparing structured dtypes costs
+    more than the rest of a small sweep."""
+    layout = parts[0].dtype
+    if all(p.dtype is layout or p.dtype == layout for p in parts):
+        opaque = np.dtype((np.void, layout.itemsize))
+        return np.concatenate([p.view(opaque) for p in parts]).view(layout).__getitem__
+
+    def field(name: str) -> np.ndarray:
+        return np.concatenate([p[name] for p in parts])
+
+    return field
+
+
 def kept_returns(
     field: Callable[[str], np.ndarray],
     values: np.ndarray,
@@ -144,17 +160,7 @@ def aggregate_sweeps(
     if not sweeps:
         return np.zeros((0, len(columns)), dtype=np.float32)
     counts = [len(records) for records, _, _ in sweeps]
-    layouts = {records.dtype for records, _, _ in sweeps}
-    if len(layouts) == 1:  # the usual case: one concatenation, then each field once
-        layout = layouts.pop()
-        opaque = np.dtype((np.void, layout.itemsize))  # concatenating structured arrays promotes per field
-        records = np.concatenate([r.view(opaque) for r, _, _ in sweeps]).view(layout)
-        field = records.__getitem__
-    else:  # files of different layouts: gather the fields sweep by sweep
-
-        def field(name: str) -> np.ndarray:
-            return np.concatenate([r[name] for r, _, _ in sweeps])
-
+    field = concatenated_fields([records for records, _, _ in sweeps])
     values = np.stack([field(f) for f in _VALUE_FIELDS], axis=1).astype(np.float64)  # [N, 6]
     keep = kept_returns(field, values, state_filter, min_distance)
     rows = np.repeat(np.stack([np.asarray(t, dtype=np.float64)[:3] for _, t, _ in sweeps]), counts, axis=0)[

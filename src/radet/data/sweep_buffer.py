@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from radet.data.filters import StateFilter
-from radet.data.radar_returns import RETURN_COLUMNS, kept_returns, radial_velocity
+from radet.data.radar_returns import RETURN_COLUMNS, concatenated_fields, kept_returns, radial_velocity
 
 __all__ = ["RadarSweep", "SweepBuffer", "SweepError"]
 
@@ -192,17 +192,7 @@ class SweepBuffer:
         if not pending:
             return
         counts = [len(p.records) for p in pending]
-        layout = pending[0].records.dtype
-        # (identity first: hashing or comparing structured dtypes costs more than the rest of a small sweep)
-        if all(p.records.dtype is layout or p.records.dtype == layout for p in pending):
-            opaque = np.dtype((np.void, layout.itemsize))  # one concatenation, then each field once
-            records = np.concatenate([p.records.view(opaque) for p in pending]).view(layout)
-            field = records.__getitem__
-        else:
-
-            def field(name: str) -> np.ndarray:
-                return np.concatenate([p.records[name] for p in pending])
-
+        field = concatenated_fields([p.records for p in pending])
         values = np.empty((sum(counts), len(SWEEP_FIELDS)))  # [N, 6] float64
         for k, name in enumerate(SWEEP_FIELDS):
             values[:, k] = field(name)

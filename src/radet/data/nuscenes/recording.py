@@ -176,7 +176,8 @@ def write_recording(
                 for channel in RADAR_CHANNELS
                 if radar_rows[channel]
             ]
-            later = [k for k in range(len(events)) if k not in set(firsts)]
+            first_set = set(firsts)
+            later = [k for k in range(len(events)) if k not in first_set]
             for k in [*firsts, *later]:
                 time_ns, _, topic, message = events[k]
                 writer.write_message(topic, schemas[schema_of[topic]], message, log_time=time_ns)

@@ -34,7 +34,6 @@ import numpy as np
 
 from radet.data.frames import Frame, FrameSettings
 from radet.data.geometry import invert_pose
-from radet.data.pcd import RadarFileError
 from radet.data.ros.fields import (
     FieldError,
     field_mapping,
@@ -50,8 +49,7 @@ from radet.data.ros.messages import (
     point_cloud_records,
     stamp_ns,
 )
-from radet.data.ros.recording import Recording
-from radet.data.ros.recording import RecordingError as _ReadError
+from radet.data.ros.recording import Recording, RecordingError
 from radet.data.ros.tf import TransformError, TransformTree
 from radet.data.sweep_buffer import RadarSweep, SweepBuffer, SweepError
 from radet.errors import ConfigError
@@ -59,10 +57,6 @@ from radet.errors import ConfigError
 log = logging.getLogger(__name__)
 
 __all__ = ["RecordingError", "RecordingFrames", "frame_name"]
-
-
-class RecordingError(RadarFileError):
-    """A recording, or a message of it, that cannot be used: one line naming the file, topic and time."""
 
 
 def frame_name(time_ns: int) -> str:
@@ -112,16 +106,14 @@ class RecordingFrames:
         self.path, self.settings = Path(path), settings
         self.on_bad_file = on_bad_file
         self.skipped: Counter[str] = Counter()
+        self._damage_reported = False
         self.odom_frame, self.base_frame = odom_frame, base_frame
         self.mapping = field_mapping(fields)
         self._relative = needs_sensor_velocity(self.mapping)
         self.max_wait_ns = int(round(float(max_wait) * 1e9))
         if self.max_wait_ns < 0:
             raise ConfigError(f"max_wait={max_wait} must be >= 0 s")
-        try:
-            self.recording = Recording(self.path)
-        except _ReadError as error:
-            raise RecordingError(str(error)) from None
+        self.recording = Recording(self.path)
         self.radar_topics = self._radar_topics(radar_topics)
         chosen = [
             n
@@ -146,8 +138,9 @@ class RecordingFrames:
                 "fields= maps no state fields (%s): the checkpoint's radar state filters are not applied",
                 ", ".join(("invalid_state", "dyn_prop", "ambig_state")),
             )
-        self.tree = self._transforms(odometry_topic)
-        self.times = self._frame_times(frame_times, rate_hz, reference_radar or self.radar_topics[0])
+        self.tree, self.times = self._first_pass(
+            odometry_topic, frame_times, rate_hz, reference_radar or self.radar_topics[0]
+        )
         self.names = [frame_name(t) for t in self.times]
         self._frames: Iterator[Frame | None] | None = None
 
@@ -181,104 +174,86 @@ class RecordingFrames:
         log.warning("skipped (on_bad_file=skip): %s", line)
 
     def _messages(self, topics: Sequence[str]) -> Iterator[Any]:
-        try:
-            yield from self.recording.messages(topics, stop_at_damage=self.on_bad_file == "skip")
-        except _ReadError as error:
-            raise RecordingError(str(error)) from None
-        if self.recording.damage is not None:
-            self.recording.damage, line = None, self.recording.damage
-            self._fail("truncated", line)
+        """The messages of ``topics``; a damaged file ends them (skip: counted once, whichever pass meets it
+        first)."""
+        yield from self.recording.messages(topics, stop_at_damage=self.on_bad_file == "skip")
+        if self.recording.damage is not None and not self._damage_reported:
+            self._damage_reported = True
+            self._fail("truncated", self.recording.damage)
 
-    def _transforms(self, odometry_topic: str | None) -> TransformTree:
-        tree = TransformTree()
-        topics = [t for t in ("/tf_static", "/tf") if t in self.recording.topics]
-        if odometry_topic:
-            if self.recording.topics.get(odometry_topic) != ODOMETRY:
-                found = self.recording.topics.get(odometry_topic, "absent")
-                raise RecordingError(
-                    f"{self.path}: odometry_topic {odometry_topic} is {found}, not {ODOMETRY}"
-                )
-            topics.append(odometry_topic)
-        for message in self._messages(topics):
-            if message.schema == ODOMETRY:
-                pose, time_ns = message.decoded.pose.pose, stamp_ns(message.decoded.header.stamp)
-                q, p = pose.orientation, pose.position
-                try:
-                    tree.add_dynamic(
-                        message.decoded.header.frame_id or self.odom_frame,
-                        message.decoded.child_frame_id or self.base_frame,
-                        time_ns,
-                        (p.x, p.y, p.z),
-                        (q.w, q.x, q.y, q.z),
-                        where=self._where(message.topic, time_ns),
-                    )
-                except TransformError as error:
-                    self._fail("bad_transform", str(error))
-                continue
-            if message.schema != TF_MESSAGE:
-                raise RecordingError(
-                    f"{self.path}: topic {message.topic} is {message.schema}, not {TF_MESSAGE}"
-                )
-            for item in message.decoded.transforms:
-                time_ns, t, q = (
-                    stamp_ns(item.header.stamp),
-                    item.transform.translation,
-                    item.transform.rotation,
-                )
-                where = self._where(message.topic, time_ns)
-                try:
-                    if message.topic == "/tf_static":
-                        tree.add_static(
-                            item.header.frame_id,
-                            item.child_frame_id,
-                            (t.x, t.y, t.z),
-                            (q.w, q.x, q.y, q.z),
-                            where,
-                        )
-                    elif not odometry_topic:
-                        tree.add_dynamic(
-                            item.header.frame_id,
-                            item.child_frame_id,
-                            time_ns,
-                            (t.x, t.y, t.z),
-                            (q.w, q.x, q.y, q.z),
-                            where,
-                        )
-                except TransformError as error:
-                    self._fail("bad_transform", str(error))
-        return tree
-
-    def _frame_times(self, frame_times: str | None, rate_hz: float | None, reference: str) -> list[int]:
+    def _first_pass(
+        self, odometry_topic: str | None, frame_times: str | None, rate_hz: float | None, reference: str
+    ) -> tuple[TransformTree, list[int]]:
+        """The transform tree and the frame times, from one read of the topics that hold them."""
+        if odometry_topic and self.recording.topics.get(odometry_topic) != ODOMETRY:
+            found = self.recording.topics.get(odometry_topic, "absent")
+            raise RecordingError(f"{self.path}: odometry_topic {odometry_topic} is {found}, not {ODOMETRY}")
+        if rate_hz is not None and not rate_hz > 0:
+            raise ConfigError(f"rate_hz={rate_hz} must be > 0")
         if frame_times and str(frame_times).startswith("/"):
-            topic = str(frame_times)
-            if topic not in self.recording.topics:
-                raise ConfigError(f"frame_times={topic}: no such topic in {self.path}")
-            times = []
-            for message in self._messages([topic]):
-                header = getattr(message.decoded, "header", message.decoded)
-                stamp = getattr(header, "stamp", None)
-                times.append(stamp_ns(stamp) if stamp is not None else message.log_time_ns)
-            return sorted(set(times))
-        if frame_times:
+            time_topics = [str(frame_times)]
+            if time_topics[0] not in self.recording.topics:
+                raise ConfigError(f"frame_times={frame_times}: no such topic in {self.path}")
+        elif frame_times:
+            time_topics = []
+        else:
+            time_topics = self.radar_topics if rate_hz else [reference]
+        tf_topics = [t for t in ("/tf_static", "/tf", odometry_topic) if t and t in self.recording.topics]
+        tree, stamps = TransformTree(), []
+        for message in self._messages(list(dict.fromkeys([*tf_topics, *time_topics]))):
+            if message.topic in tf_topics:
+                self._add_transforms(tree, message, bool(odometry_topic))
+            if message.topic in time_topics:  # a message's header stamp, else its log time
+                stamp = getattr(getattr(message.decoded, "header", message.decoded), "stamp", None)
+                stamps.append(stamp_ns(stamp) if stamp is not None else message.log_time_ns)
+        if frame_times and not time_topics:
             file = Path(str(frame_times)).expanduser()
             if not file.is_file():
                 raise FileNotFoundError(f"frame_times file not found: {file}")
             lines = [
                 line for line in file.read_text().splitlines() if line.strip() and not line.startswith("#")
             ]
-            return sorted({_seconds_to_ns(line, f"{file}") for line in lines})
-        stamps: dict[str, list[int]] = {}
-        for message in self._messages(self.radar_topics if rate_hz else [reference]):
-            stamps.setdefault(message.topic, []).append(stamp_ns(message.decoded.header.stamp))
-        if rate_hz:
-            if not rate_hz > 0:
-                raise ConfigError(f"rate_hz={rate_hz} must be > 0")
-            every = [t for ts in stamps.values() for t in ts]
-            if not every:
-                return []
+            return tree, sorted({_seconds_to_ns(line, f"{file}") for line in lines})
+        if rate_hz and not frame_times:
             period = int(round(1e9 / float(rate_hz)))
-            return list(range(min(every), max(every) + 1, period))
-        return sorted(set(stamps.get(reference, [])))
+            return tree, list(range(min(stamps), max(stamps) + 1, period)) if stamps else []
+        return tree, sorted(set(stamps))
+
+    def _add_transforms(self, tree: TransformTree, message: Any, from_odometry: bool) -> None:
+        """One /tf_static, /tf or odometry message into the tree (/tf's dynamic edges not with odometry)."""
+        if message.schema == ODOMETRY:
+            pose, time_ns = message.decoded.pose.pose, stamp_ns(message.decoded.header.stamp)
+            q, p = pose.orientation, pose.position
+            try:
+                tree.add_dynamic(
+                    message.decoded.header.frame_id or self.odom_frame,
+                    message.decoded.child_frame_id or self.base_frame,
+                    time_ns,
+                    (p.x, p.y, p.z),
+                    (q.w, q.x, q.y, q.z),
+                    where=self._where(message.topic, time_ns),
+                )
+            except TransformError as error:
+                self._fail("bad_transform", str(error))
+            return
+        if message.schema != TF_MESSAGE:
+            raise RecordingError(f"{self.path}: topic {message.topic} is {message.schema}, not {TF_MESSAGE}")
+        static = message.topic == "/tf_static"
+        if not static and from_odometry:
+            return
+        for item in message.decoded.transforms:
+            time_ns, t, q = stamp_ns(item.header.stamp), item.transform.translation, item.transform.rotation
+            translation, rotation = (t.x, t.y, t.z), (q.w, q.x, q.y, q.z)
+            where = self._where(message.topic, time_ns)
+            try:
+                if static:
+                    tree.add_static(item.header.frame_id, item.child_frame_id, translation, rotation, where)
+                else:
+                    tree.add_dynamic(
+                        item.header.frame_id, item.child_frame_id, time_ns, translation, rotation, where
+                    )
+            except TransformError as error:
+                self._fail("bad_transform", str(error))
 
     # -- pass 2 -------------------------------------------------------------------------------------------
 
@@ -343,7 +318,7 @@ class RecordingFrames:
         except TransformError as error:
             self._fail("no_transform", f"{self.path}: frame {frame_name(time_ns)}: {error}")
             return None
-        for _ in range(len(self.radar_topics) * 16 + 1):  # a bad sweep is dropped by the buffer: build again
+        while True:  # a sweep with non-finite values is dropped by the buffer: build the frame again
             try:
                 points = buffer.frame(time_ns, invert_pose(pose), self.max_wait_ns)
                 break

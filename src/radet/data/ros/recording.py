@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from radet.data.pcd import RadarFileError
 from radet.errors import MissingExtraError
 
 log = logging.getLogger(__name__)
@@ -32,8 +33,9 @@ def require_mcap() -> None:
         ) from None
 
 
-class RecordingError(ValueError):
-    """A recording that cannot be read (one line naming the file, and the topic and time where known)."""
+class RecordingError(RadarFileError):
+    """A recording, or a message of it, that cannot be used: one line naming the file, and the topic and time
+    where known (a user error: predict reports it in one line, or skips it with on_bad_file=skip)."""
 
 
 def is_recording(path: Path) -> bool:
@@ -170,6 +172,7 @@ class Recording:
             there and :attr:`damage` holds the line).
         """
         wanted = set(topics)
+        self.damage = None  # this reading's
         for file in self.files:
             yield from self._linear(file, wanted, stop_at_damage)
             if self.damage is not None:
